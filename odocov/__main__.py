@@ -1,0 +1,5 @@
+"""``python -m odocov``."""
+
+from odocov.cli.main import main
+
+main()

@@ -1,0 +1,56 @@
+"""What a caller may tell a reader about a log (the shared topic and counter flags)."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+
+class CountsMode(enum.Enum):
+    """How encoder values in a table are to be read."""
+
+    CUMULATIVE = "cumulative"  # counter readings (may start anywhere, may wrap)
+    DELTA = "delta"  # ticks since the previous sample
+
+
+class TimeSource(enum.Enum):
+    """Which time stamps a bag reader uses."""
+
+    LOG = "log"  # the time the message was recorded
+    HEADER = "header"  # the message's header.stamp
+
+
+@dataclass(frozen=True)
+class ReadOptions:
+    """Reader settings; every field has a default that suits the common case.
+
+    Attributes:
+        counter_bits: width of the encoder register when counters wrap (None: they do not).
+        counts: cumulative counter readings or per-sample deltas (CSV).
+        encoder_topic: JointState or custom tick message topic.
+        left_topic, right_topic: a pair of integer tick topics.
+        reference_topic: topic of the reference fixes.
+        odometry_topic: nav_msgs/Odometry used when the log has no raw counts.
+        left_joint, right_joint: JointState joint names.
+        left_field, right_field: dotted field paths in a custom encoder message.
+        time: log time or header stamps.
+        counts_per_revolution: n0, to turn joint angles into counts.
+        wheelbase_m, wheel_radius_m: to turn odometry increments into wheel counts.
+    """
+
+    counter_bits: int | None = None
+    counts: CountsMode = CountsMode.CUMULATIVE
+    encoder_topic: str | None = None
+    left_topic: str | None = None
+    right_topic: str | None = None
+    reference_topic: str | None = None
+    odometry_topic: str | None = None
+    left_joint: str | None = None
+    right_joint: str | None = None
+    left_field: str | None = None
+    right_field: str | None = None
+    time: TimeSource = TimeSource.LOG
+    counts_per_revolution: float | None = None
+    wheelbase_m: float | None = None
+    right_wheel_radius_m: float | None = None
+    left_wheel_radius_m: float | None = None

@@ -1,0 +1,164 @@
+"""Differential-drive kinematics (seed eq. 1, with the heading's lost /n0 restored).
+
+Per control cycle k the encoders give signed counts nR_k, nL_k::
+
+    sR = 2 pi RR nR / n0          sL = 2 pi RL nL / n0
+    ds = (sR + sL) / 2            dtheta = (sR - sL) / b
+    Phi_k = [ds cos theta_k, ds sin theta_k, dtheta]      X_{k+1} = X_k + Phi_k
+
+The heading is kept unwrapped. The helpers here work element-wise on Python
+floats and on numpy arrays alike, so the streaming propagators (one step at a
+time) and the batch ones (whole arrays) share one formula.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TypeVar
+
+import numpy as np
+import numpy.typing as npt
+
+from odocov.params import ModelForm, ModelUncertainty
+
+FloatArray = npt.NDArray[np.float64]
+#: A Python float (streaming) or a float array (batch).
+Num = TypeVar("Num", float, FloatArray)
+
+TWO_PI = 2.0 * math.pi
+
+
+def wheel_travel(n_right: Num, n_left: Num, rr: float, rl: float, n0: float) -> tuple[Num, Num]:
+    """Right and left wheel travel [m] of steps with nR, nL counts."""
+    return TWO_PI * rr * n_right / n0, TWO_PI * rl * n_left / n0
+
+
+def model_noise(
+    model: ModelUncertainty,
+    ds: Num,
+    dtheta: Num,
+    s_right: Num,
+    s_left: Num,
+    cos_h: Num,
+    sin_h: Num,
+    wheelbase_m: float,
+) -> tuple[Num | float, Num | float, Num | float, Num | float, Num | float, Num | float]:
+    """Q_k, the model-uncertainty covariance added by one step (DESIGN §3).
+
+    Args:
+        model: the form and its variances.
+        ds: travelled distance of the step [m]; ``dtheta`` its heading change [rad].
+        s_right, s_left: wheel travel of the step [m].
+        cos_h, sin_h: cosine and sine of the heading before the step.
+        wheelbase_m: nominal wheelbase b [m].
+
+    Returns:
+        (q_xx, q_xy, q_xt, q_yy, q_yt, q_tt), the six distinct entries of Q_k.
+    """
+    if model.form is ModelForm.WHEEL:
+        # Q = B diag(kR|sR|, kL|sL|) B^T,  B = d Phi / d(sR, sL)
+        #   = [[cos/2, cos/2], [sin/2, sin/2], [1/b, -1/b]]
+        w_sum = model.right * abs(s_right) + model.left * abs(s_left)
+        w_diff = model.right * abs(s_right) - model.left * abs(s_left)
+        q_half = 0.25 * w_sum
+        cross = w_diff / (2.0 * wheelbase_m)
+        return (
+            cos_h * cos_h * q_half,
+            cos_h * sin_h * q_half,
+            cos_h * cross,
+            sin_h * sin_h * q_half,
+            sin_h * cross,
+            w_sum / (wheelbase_m * wheelbase_m),
+        )
+    # |Phi_k|^2 = dx^2 + dy^2 + dtheta^2 = ds^2 + dtheta^2 (metres and radians mixed, as in the seed)
+    norm_sq = ds * ds + dtheta * dtheta
+    q = norm_sq if model.form is ModelForm.INCREMENT_SQUARED else norm_sq**0.5
+    return (q * model.xy, 0.0, 0.0, q * model.xy, 0.0, q * model.heading)
+
+
+def integrate(
+    n_right: npt.ArrayLike,
+    n_left: npt.ArrayLike,
+    nominal: npt.ArrayLike,
+    counts_per_revolution: float,
+    pose0: npt.ArrayLike = (0.0, 0.0, 0.0),
+) -> FloatArray:
+    """Dead-reckoned poses X_0..X_N of a step series (seed eq. 1), vectorised.
+
+    Args:
+        n_right, n_left: (N,) counts per step.
+        nominal: [RR, RL, b] in metres.
+        counts_per_revolution: n0.
+        pose0: X_0 = [x, y, theta].
+
+    Returns:
+        (N+1, 3) poses [x, y, theta], theta unwrapped.
+    """
+    rr, rl, b = (float(v) for v in np.asarray(nominal, dtype=np.float64))
+    nr = np.asarray(n_right, dtype=np.float64)
+    nl = np.asarray(n_left, dtype=np.float64)
+    x0, y0, h0 = (float(v) for v in np.asarray(pose0, dtype=np.float64))
+    s_r, s_l = wheel_travel(nr, nl, rr, rl, counts_per_revolution)
+    ds = 0.5 * (s_r + s_l)
+    heading = np.cumsum(np.concatenate(([h0], (s_r - s_l) / b)))
+    poses = np.empty((nr.shape[0] + 1, 3))
+    poses[:, 0] = np.cumsum(np.concatenate(([x0], ds * np.cos(heading[:-1]))))
+    poses[:, 1] = np.cumsum(np.concatenate(([y0], ds * np.sin(heading[:-1]))))
+    poses[:, 2] = heading
+    return poses
+
+
+def endpoints(
+    n_right: npt.ArrayLike,
+    n_left: npt.ArrayLike,
+    parameters: npt.ArrayLike,
+    counts_per_revolution: float,
+    pose0: npt.ArrayLike = (0.0, 0.0, 0.0),
+    max_elements: int = 4_000_000,
+) -> FloatArray:
+    """End poses of the same recorded counts re-integrated with many parameter sets.
+
+    This is the Monte Carlo kernel (seed eq. 6): each row of ``parameters`` is
+    one draw of [RR, RL, b]. Work is split into blocks of at most
+    ``max_elements`` (draws x steps) so memory stays bounded.
+
+    Args:
+        n_right, n_left: (N,) counts per step.
+        parameters: (M, 3) parameter sets [RR, RL, b] in metres.
+        counts_per_revolution: n0.
+        pose0: X_0 = [x, y, theta].
+        max_elements: memory bound on one block.
+
+    Returns:
+        (M, 3) end poses [x, y, theta].
+    """
+    nr = np.asarray(n_right, dtype=np.float64)
+    nl = np.asarray(n_left, dtype=np.float64)
+    p = np.atleast_2d(np.asarray(parameters, dtype=np.float64))
+    x0, y0, h0 = (float(v) for v in np.asarray(pose0, dtype=np.float64))
+    a_r = TWO_PI * nr / counts_per_revolution  # wheel angle of each step [rad]
+    a_l = TWO_PI * nl / counts_per_revolution
+    # Cumulative wheel angles before each step: the heading before step k is
+    # h0 + (RR*cum_r[k] - RL*cum_l[k]) / b, linear in the parameters.
+    cum_r = np.concatenate(([0.0], np.cumsum(a_r)))
+    cum_l = np.concatenate(([0.0], np.cumsum(a_l)))
+    out = np.empty((p.shape[0], 3))
+    n_steps = max(nr.shape[0], 1)
+    block = max(1, max_elements // n_steps)
+    for start in range(0, p.shape[0], block):
+        rr = p[start : start + block, 0:1]
+        rl = p[start : start + block, 1:2]
+        b = p[start : start + block, 2:3]
+        heading = h0 + (rr * cum_r[:-1] - rl * cum_l[:-1]) / b
+        ds = 0.5 * (rr * a_r + rl * a_l)
+        out[start : start + block, 0] = x0 + np.sum(ds * np.cos(heading), axis=1)
+        out[start : start + block, 1] = y0 + np.sum(ds * np.sin(heading), axis=1)
+        out[start : start + block, 2] = h0 + (rr[:, 0] * cum_r[-1] - rl[:, 0] * cum_l[-1]) / b[:, 0]
+    return out
+
+
+def wrap_angle(angle: npt.ArrayLike) -> FloatArray:
+    """Angles wrapped to (-pi, pi]."""
+    a = np.asarray(angle, dtype=np.float64)
+    wrapped = np.mod(a + math.pi, TWO_PI) - math.pi
+    return np.where(wrapped == -math.pi, math.pi, wrapped)

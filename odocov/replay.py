@@ -1,0 +1,166 @@
+"""Replay a recorded log: where the run starts, and its propagated track.
+
+A run starts at the first reference fix (DESIGN §5): its pose is X_0 and its
+covariance C_0 (zero when the fix carries none). Without fixes the start is a
+given pose, else zero. Poses wanted at other times (fix times, a decimated
+track) are taken by linear interpolation of the cumulative counts.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from odocov.errors import LogFormatError
+from odocov.log import Log, StepSeries, steps_from
+from odocov.params import RobotParams
+from odocov.propagation import Method, Propagation, propagate
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class StartSource(enum.Enum):
+    """Where the start pose of a run came from."""
+
+    FIRST_FIX = "first reference fix"
+    GIVEN = "given start pose"
+    ZERO = "zero (no fixes, no start pose given)"
+
+
+@dataclass(frozen=True)
+class Start:
+    """Start of a run: time [s], pose X_0, covariance C_0 (3x3) and its source."""
+
+    t_s: float
+    pose: FloatArray
+    cov: FloatArray
+    source: StartSource
+
+
+def run_start(log: Log, start_pose: npt.ArrayLike | None = None) -> Start:
+    """The start of a run: the first fix, else ``start_pose``, else zero at the first sample.
+
+    Raises:
+        LogFormatError: the first fix lies outside the encoder log.
+    """
+    if len(log.encoders) == 0:
+        raise LogFormatError(f"{log.source}: the log holds no encoder samples")
+    if len(log.fixes):
+        t0 = float(log.fixes.t_s[0])
+        enc_t = log.encoders.t_s
+        if not enc_t[0] <= t0 <= enc_t[-1]:
+            raise LogFormatError(
+                f"{log.source}: the first reference fix at {t0:.6f} s lies outside the encoder"
+                f" log [{enc_t[0]:.6f}, {enc_t[-1]:.6f}] s"
+            )
+        return Start(t0, log.fixes.pose[0].copy(), log.fixes.cov[0].copy(), StartSource.FIRST_FIX)
+    t_first = float(log.encoders.t_s[0])
+    if start_pose is not None:
+        pose = np.asarray(start_pose, dtype=np.float64).reshape(3)
+        return Start(t_first, pose, np.zeros((3, 3)), StartSource.GIVEN)
+    return Start(t_first, np.zeros(3), np.zeros((3, 3)), StartSource.ZERO)
+
+
+@dataclass(frozen=True)
+class Replay:
+    """A replayed run.
+
+    Attributes:
+        source: the log's source.
+        method: propagation method.
+        start: where and how the run started.
+        series: the step series that was propagated.
+        end_t_s: time of the endpoint [s] (the last encoder sample).
+        end: the propagation at the endpoint (one row).
+        at_t_s: (K,) the times asked for in ``at_times``.
+        at: the propagation at those times (K rows, same order).
+        track_t_s: (T,) times of the decimated track, or empty.
+        track: the propagation along the track (T rows), or None.
+    """
+
+    source: str
+    method: Method
+    start: Start
+    series: StepSeries
+    end_t_s: float
+    end: Propagation
+    at_t_s: FloatArray
+    at: Propagation
+    track_t_s: FloatArray
+    track: Propagation | None
+
+
+def _rows(prop: Propagation, sel: slice) -> Propagation:
+    return Propagation(
+        prop.method,
+        prop.steps,
+        prop.index[sel],
+        prop.pose[sel],
+        prop.cov[sel],
+        None if prop.sensitivity is None else prop.sensitivity[sel],
+        None if prop.random_cov is None else prop.random_cov[sel],
+    )
+
+
+def replay(
+    log: Log,
+    params: RobotParams,
+    method: Method = Method.EXACT,
+    *,
+    start_pose: npt.ArrayLike | None = None,
+    at_times: npt.ArrayLike = (),
+    track_every: int | None = None,
+) -> Replay:
+    """Propagate a log from its start to its last encoder sample.
+
+    Args:
+        log: the run.
+        params: robot parameters and their uncertainty.
+        method: EXACT or PAPER.
+        start_pose: X_0 when the log has no fixes.
+        at_times: (K,) times [s] where pose and covariance are wanted (e.g. fix times).
+        track_every: keep every n-th step (and the last) as a track; None keeps none.
+
+    Raises:
+        LogFormatError: the start or a wanted time lies outside the encoder log.
+    """
+    start = run_start(log, start_pose)
+    wanted = np.asarray(at_times, dtype=np.float64).reshape(-1)
+    try:
+        series = steps_from(log.encoders, start.t_s, wanted)
+    except LogFormatError as err:
+        raise LogFormatError(f"{log.source}: {err}") from None
+    n = series.steps
+    if track_every is not None:
+        if track_every < 1:
+            raise ValueError("track_every must be at least 1")
+        track_index = np.unique(np.append(np.arange(0, n + 1, track_every), n))
+    else:
+        track_index = np.zeros(0, dtype=np.intp)
+    index = np.concatenate(([n], series.marks, track_index)).astype(np.intp)
+    prop = propagate(
+        series.n_right,
+        series.n_left,
+        params,
+        method=method,
+        pose0=start.pose,
+        cov0=start.cov,
+        at=index,
+    )
+    k = series.marks.shape[0]
+    track = _rows(prop, slice(1 + k, None)) if track_every is not None else None
+    return Replay(
+        source=log.source,
+        method=method,
+        start=start,
+        series=series,
+        end_t_s=float(series.t_s[-1]),
+        end=_rows(prop, slice(0, 1)),
+        at_t_s=wanted,
+        at=_rows(prop, slice(1, 1 + k)),
+        track_t_s=series.t_s[track_index],
+        track=track,
+    )
