@@ -1,0 +1,145 @@
+"""Properties every propagation must have, on random runs (hypothesis)."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from odocov.params import ModelForm, ModelUncertainty, RobotParams
+from odocov.propagation import Method, make_propagator, propagate
+from odocov.propagation.kinematics import endpoints, integrate
+
+counts = st.integers(min_value=1, max_value=60).flatmap(
+    lambda n: st.tuples(
+        arrays(np.float64, n, elements=st.integers(-200, 200).map(float)),
+        arrays(np.float64, n, elements=st.integers(-200, 200).map(float)),
+    )
+)
+
+
+@st.composite
+def robot_params(draw: st.DrawFn) -> RobotParams:
+    form = draw(st.sampled_from(list(ModelForm)))
+    if form is ModelForm.WHEEL:
+        model = ModelUncertainty(
+            form, right=draw(st.floats(0, 1e-4)), left=draw(st.floats(0, 1e-4))
+        )
+    else:
+        model = ModelUncertainty(
+            form, xy=draw(st.floats(0, 1e-3)), heading=draw(st.floats(0, 1e-3))
+        )
+    # A random correlation matrix: normalised Gram matrix of random vectors.
+    v = np.array(draw(st.lists(st.floats(-1, 1), min_size=9, max_size=9))).reshape(3, 3)
+    v += 1e-3 * np.eye(3)
+    gram = v @ v.T
+    d = np.sqrt(np.diag(gram))
+    corr = gram / np.outer(d, d)
+    np.fill_diagonal(corr, 1.0)
+    return RobotParams(
+        counts_per_revolution=draw(st.sampled_from([360, 1024, 4000])),
+        right_wheel_radius_m=draw(st.floats(0.02, 0.5)),
+        left_wheel_radius_m=draw(st.floats(0.02, 0.5)),
+        wheelbase_m=draw(st.floats(0.1, 2.0)),
+        sigma_right_wheel_radius_m=draw(st.floats(0, 1e-3)),
+        sigma_left_wheel_radius_m=draw(st.floats(0, 1e-3)),
+        sigma_wheelbase_m=draw(st.floats(0, 1e-3)),
+        correlation=corr,
+        model=model,
+    )
+
+
+start_cov = st.sampled_from([None, np.diag([1e-6, 2e-6, 1e-5])])
+
+
+def _scale(c: np.ndarray) -> float:
+    return float(np.abs(c).max()) or 1.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(counts, robot_params(), st.sampled_from(list(Method)), start_cov)
+def test_covariances_are_symmetric_psd(c, params, method, cov0) -> None:
+    nr, nl = c
+    track = propagate(nr, nl, params, method=method, cov0=cov0, at=np.arange(nr.size + 1))
+    for cov in track.cov:
+        s = _scale(cov)
+        np.testing.assert_allclose(cov, cov.T, rtol=0, atol=1e-14 * s)
+        assert np.linalg.eigvalsh(cov)[0] >= -1e-10 * s
+
+
+@settings(max_examples=60, deadline=None)
+@given(counts, robot_params(), st.sampled_from(list(Method)), start_cov)
+def test_batch_equals_streaming(c, params, method, cov0) -> None:
+    nr, nl = c
+    track = propagate(nr, nl, params, method=method, cov0=cov0, at=np.arange(nr.size + 1))
+    stream = make_propagator(params, method, cov0=cov0)
+    scale = _scale(track.cov)
+    for k, (n_r, n_l) in enumerate(zip(nr, nl, strict=True)):
+        stream.step(n_r, n_l)
+        np.testing.assert_allclose(stream.pose, track.pose[k + 1], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(stream.cov, track.cov[k + 1], rtol=1e-12, atol=1e-12 * scale)
+
+
+@settings(max_examples=40, deadline=None)
+@given(counts, robot_params(), st.sampled_from(list(Method)), st.integers(1, 9))
+def test_block_size_and_subsets_do_not_matter(c, params, method, block) -> None:
+    nr, nl = c
+    n = nr.size
+    full = propagate(nr, nl, params, method=method, at=np.arange(n + 1))
+    rng = np.random.default_rng(n)
+    at = rng.integers(0, n + 1, size=7)
+    part = propagate(nr, nl, params, method=method, at=at, block_steps=block)
+    scale = _scale(full.cov)
+    np.testing.assert_array_equal(part.index, at)
+    np.testing.assert_allclose(part.pose, full.pose[at], rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(part.cov, full.cov[at], rtol=1e-12, atol=1e-13 * scale)
+    end = propagate(nr, nl, params, method=method)
+    np.testing.assert_allclose(end.cov[0], full.cov[-1], rtol=1e-12, atol=1e-13 * scale)
+
+
+@settings(max_examples=30, deadline=None)
+@given(counts, st.sampled_from(list(Method)))
+def test_zero_uncertainty_gives_zero_covariance(c, method) -> None:
+    nr, nl = c
+    params = RobotParams(4000, 0.09, 0.09, 0.75)
+    track = propagate(nr, nl, params, method=method, at=np.arange(nr.size + 1))
+    assert np.all(track.cov == 0.0)
+
+
+@settings(max_examples=30, deadline=None)
+@given(counts, robot_params())
+def test_sensitivity_is_the_derivative_of_the_path(c, params) -> None:
+    # A_N = d X_N / d p, checked by central differences of eq. 1.
+    nr, nl = c
+    result = propagate(nr, nl, params)
+    assert result.sensitivity is not None
+    for i in range(3):
+        h = 1e-6 * params.nominal[i]
+        up, down = params.nominal.copy(), params.nominal.copy()
+        up[i] += h
+        down[i] -= h
+        n0 = params.counts_per_revolution
+        fd = (integrate(nr, nl, up, n0)[-1] - integrate(nr, nl, down, n0)[-1]) / (2 * h)
+        np.testing.assert_allclose(result.sensitivity[0][:, i], fd, rtol=1e-5, atol=1e-6)
+
+
+@settings(max_examples=30, deadline=None)
+@given(counts, robot_params())
+def test_monte_carlo_kernel_matches_integration(c, params) -> None:
+    nr, nl = c
+    rng = np.random.default_rng(3)
+    draws = params.nominal * (1 + 0.01 * rng.standard_normal((5, 3)))
+    pose0 = (0.5, -1.0, 3.0)
+    ends = endpoints(nr, nl, draws, params.counts_per_revolution, pose0, max_elements=50)
+    for row, p in zip(ends, draws, strict=True):
+        expected = integrate(nr, nl, p, params.counts_per_revolution, pose0)[-1]
+        np.testing.assert_allclose(row, expected, rtol=1e-12, atol=1e-12)
+
+
+def test_results_are_read_only() -> None:
+    params = RobotParams(4000, 0.09, 0.09, 0.75, 1e-4, 1e-4, 1e-4)
+    result = propagate([10.0, 20.0], [12.0, 18.0], params)
+    for arr in (result.pose, result.cov, result.sensitivity, result.random_cov, result.index):
+        assert arr is not None
+        assert not arr.flags.writeable
