@@ -89,7 +89,7 @@ def write_run(
 @click.option("--no-model-noise", is_flag=True, help="No model noise on the true motion.")
 @click.option("--format", "fmt", type=click.Choice(FORMATS), default="csv", show_default=True)
 @click.option("--encoder-shape", type=click.Choice(ENCODER_SHAPES), default="jointstate",
-              show_default=True, help="Bag formats: JointState or two Int32 tick topics.")  # fmt: skip
+              show_default=True, help="Bags: a JointState or two Int32 tick topics.")  # fmt: skip
 @force_option
 @debug_option
 def simulate(

@@ -70,7 +70,7 @@ def model_noise(
             sin_h * cross,
             w_sum / (wheelbase_m * wheelbase_m),
         )
-    # |Phi_k|^2 = dx^2 + dy^2 + dtheta^2 = ds^2 + dtheta^2 (metres and radians mixed, as in the seed)
+    # |Phi_k|^2 = dx^2 + dy^2 + dtheta^2 = ds^2 + dtheta^2 (metres and radians mixed: the seed)
     norm_sq = ds * ds + dtheta * dtheta
     q = norm_sq if model.form is ModelForm.INCREMENT_SQUARED else norm_sq**0.5
     return (q * model.xy, 0.0, 0.0, q * model.xy, 0.0, q * model.heading)
