@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy import stats
 
 
 @dataclass(frozen=True)
@@ -29,6 +28,10 @@ class Ellipse:
 
 def chi2_quantile(confidence: float, dof: int) -> float:
     """The chi-square quantile: 5.991 for (0.95, 2), 7.815 for (0.95, 3)."""
+    if dof == 2:  # closed form; spares the CLI importing scipy.stats
+        return -2.0 * math.log1p(-confidence)
+    from scipy import stats
+
     return float(stats.chi2.ppf(confidence, dof))
 
 

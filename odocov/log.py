@@ -45,7 +45,7 @@ def unwrap_counter(raw: npt.ArrayLike, bits: int) -> npt.NDArray[np.int64]:
         bits: register width, 2..64.
 
     Returns:
-        (N,) int64 cumulative counts starting at raw[0] (reduced into the register range).
+        (N,) int64 cumulative counts starting at raw[0].
     """
     if not 2 <= bits <= 64:
         raise ValueError(f"counter width must be 2..64 bits, got {bits}")
@@ -196,7 +196,7 @@ def steps_from(
     t0 = float(t_enc[0]) if t_start is None else float(t_start)
     wanted = np.asarray(at_times, dtype=np.float64).reshape(-1)
     t_end = float(t_enc[-1])
-    outside = (wanted < t0) | (wanted > t_end)
+    outside = ~((wanted >= t0) & (wanted <= t_end))  # NaN counts as outside
     if not t_enc[0] <= t0 <= t_end:
         raise LogFormatError(
             f"start time {t0:.6f} s lies outside the encoder log [{t_enc[0]:.6f}, {t_end:.6f}] s"

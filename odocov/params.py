@@ -78,7 +78,7 @@ def _readonly(a: npt.ArrayLike) -> npt.NDArray[np.float64]:
     return arr
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RobotParams:
     """Kinematic parameters of a differential-drive vehicle and their uncertainty.
 
@@ -107,6 +107,20 @@ class RobotParams:
     def __post_init__(self) -> None:
         object.__setattr__(self, "correlation", _readonly(self.correlation))
         _validate(self)
+
+    def _key(self) -> tuple[Any, ...]:
+        values = tuple(
+            getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "correlation"
+        )
+        return (*values, self.correlation.tobytes())
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, RobotParams):
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
 
     @property
     def nominal(self) -> npt.NDArray[np.float64]:
@@ -265,6 +279,10 @@ def params_from_mapping(doc: Mapping[str, Any], source: str = "params") -> Robot
     if corr_value is None:
         correlation = np.eye(3)
     else:
+        rows = corr_value if isinstance(corr_value, list) else [corr_value]
+        cells = [v for row in rows for v in (row if isinstance(row, list) else [row])]
+        if any(isinstance(v, bool) or not isinstance(v, int | float) for v in cells):
+            raise ParamsError(f"{source}: uncertainty.correlation must be a 3x3 matrix of numbers")
         try:
             correlation = np.array(corr_value, dtype=np.float64)
         except (TypeError, ValueError):

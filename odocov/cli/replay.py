@@ -44,15 +44,13 @@ def _parse_start(value: str | None) -> tuple[float, float, float] | None:
     except ValueError:
         numbers = ()
     if len(numbers) != 3 or not all(math.isfinite(v) for v in numbers):
-        raise click.BadParameter(
-            f"{value!r} is not x,y,theta (three numbers)", param_hint="--start"
-        )
+        raise OdocovError(f"--start: {value!r} is not x,y,theta (three numbers: m, m, rad)")
     return numbers[0], numbers[1], numbers[2]
 
 
 def replay_document(result: Replay, params_path: Path, notes: list[str]) -> dict[str, Any]:
     """The JSON of DESIGN §8 (method, steps, endpoint) plus what a reader wants beside it."""
-    cov = result.end.cov[0]
+    cov = 0.5 * (result.end.cov[0] + result.end.cov[0].T)  # symmetric to the last bit
     ellipse = confidence_ellipse(cov[:2, :2], 0.95)
     return {
         "method": result.method.value,

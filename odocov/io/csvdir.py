@@ -3,7 +3,8 @@
 ``encoders.csv``: ``t,left,right`` -- t in seconds, left/right cumulative counter
 values (or per-sample ticks with ``CountsMode.DELTA``).
 ``fixes.csv``: ``t,x,y,theta`` and optionally ``cov_xx,cov_xy,cov_xtheta,cov_yy,
-cov_ytheta,cov_thetatheta``. A directory without ``fixes.csv`` is a log without fixes.
+cov_ytheta,cov_thetatheta`` (all six, or none; a row may leave all six empty).
+A directory without ``fixes.csv`` is a log without fixes.
 
 Errors name the file, the line (1 = the header) and the column.
 """
@@ -33,6 +34,7 @@ def is_csv_log(path: Path) -> bool:
 
 
 def _read_table(path: Path, required: tuple[str, ...]) -> pd.DataFrame:
+    """The table as text cells. ``#`` starts a comment; blank lines are skipped."""
     try:
         frame = pd.read_csv(
             path, dtype=str, keep_default_na=False, skipinitialspace=True, comment="#"
@@ -42,7 +44,8 @@ def _read_table(path: Path, required: tuple[str, ...]) -> pd.DataFrame:
             f"{path}: empty file (expected a header {','.join(required)})"
         ) from None
     except (pd.errors.ParserError, UnicodeDecodeError, OSError) as err:
-        raise LogFormatError(f"{path}: not a readable CSV table ({err})") from err
+        reason = " ".join(str(err).split())  # pandas' messages span lines
+        raise LogFormatError(f"{path}: not a readable CSV table ({reason})") from err
     frame.columns = [str(c).strip() for c in frame.columns]
     missing = [c for c in required if c not in frame.columns]
     if missing:
@@ -55,6 +58,22 @@ def _read_table(path: Path, required: tuple[str, ...]) -> pd.DataFrame:
     return frame
 
 
+def _line_of(path: Path, row: int) -> int:
+    """The line number in the file (1-based) of data row ``row``.
+
+    Comment and blank lines are not rows, so the file is scanned again; this runs
+    only when an error is reported.
+    """
+    seen = -1  # the header is data line -1
+    with path.open(encoding="utf-8", errors="replace") as lines:
+        for number, line in enumerate(lines, start=1):
+            if line.split("#", 1)[0].strip():
+                if seen == row:
+                    return number
+                seen += 1
+    return row + 2
+
+
 def _numbers(path: Path, frame: pd.DataFrame, column: str, allow_empty: bool = False) -> FloatArray:
     """A column as floats; the first cell that is not a finite number is an error."""
     text = frame[column].str.strip()
@@ -64,9 +83,8 @@ def _numbers(path: Path, frame: pd.DataFrame, column: str, allow_empty: bool = F
         bad &= (text != "").to_numpy()
     if np.any(bad):
         row = int(np.flatnonzero(bad)[0])
-        raise LogFormatError(
-            f"{path}: line {row + 2}, column {column!r}: {text.iloc[row]!r} is not a finite number"
-        )
+        where = f"{path}: line {_line_of(path, row)}, column {column!r}"
+        raise LogFormatError(f"{where}: {text.iloc[row]!r} is not a finite number")
     return values
 
 
@@ -74,7 +92,7 @@ def _check_time(path: Path, t: FloatArray) -> None:
     bad = first_non_increasing(t)
     if bad is not None:
         raise LogFormatError(
-            f"{path}: line {bad + 2}, column 't': time {t[bad]!r} s does not increase"
+            f"{path}: line {_line_of(path, bad)}, column 't': time {t[bad]!r} s does not increase"
             f" (previous line has {t[bad - 1]!r} s)"
         )
 
@@ -91,9 +109,10 @@ def read_encoders(path: Path, options: ReadOptions) -> EncoderSamples:
             fractional = np.flatnonzero(values != np.round(values))
             if fractional.size:
                 row = int(fractional[0])
+                where = f"{path}: line {_line_of(path, row)}, column {column!r}"
                 raise LogFormatError(
-                    f"{path}: line {row + 2}, column {column!r}: {values[row]!r} is not an"
-                    " integer counter value (needed with --counter-bits)"
+                    f"{where}: {values[row]!r} is not an integer counter value"
+                    " (needed with --counter-bits)"
                 )
             values = unwrap_counter(values.astype(np.int64), options.counter_bits).astype(
                 np.float64
@@ -125,7 +144,15 @@ def read_fixes(path: Path) -> Fixes:
         cov[:, 0, 0], cov[:, 0, 1], cov[:, 0, 2] = xx, xy, xt
         cov[:, 1, 0], cov[:, 1, 1], cov[:, 1, 2] = xy, yy, yt
         cov[:, 2, 0], cov[:, 2, 1], cov[:, 2, 2] = xt, yt, tt
-        given = np.all(np.isfinite(cov.reshape(n, 9)), axis=1)
+        cells = np.isfinite(np.stack((xx, xy, xt, yy, yt, tt), axis=1))
+        partial = np.flatnonzero(cells.any(axis=1) & ~cells.all(axis=1))
+        if partial.size:
+            row = int(partial[0])
+            raise LogFormatError(
+                f"{path}: line {_line_of(path, row)}: covariance given in part only (fill all six"
+                " cov_ cells of a row, or leave all six empty)"
+            )
+        given = cells.all(axis=1)
         cov[~given] = 0.0
         has_cov = given & np.any(cov.reshape(n, 9) != 0.0, axis=1)
         if np.any(has_cov):
@@ -134,8 +161,9 @@ def read_fixes(path: Path) -> Fixes:
             bad = np.flatnonzero(smallest < -1e-9 * scale)
             if bad.size:
                 row = int(np.flatnonzero(has_cov)[bad[0]])
+                line = _line_of(path, row)
                 raise LogFormatError(
-                    f"{path}: line {row + 2}: the covariance is not positive semi-definite"
+                    f"{path}: line {line}: the covariance is not positive semi-definite"
                 )
     return Fixes(t_s=t, pose=pose, cov=cov, has_cov=has_cov)
 
@@ -171,8 +199,18 @@ def write_csv_log(
         path: the directory.
         t_s, left, right: (N,) encoder times [s] and integer cumulative counts.
         fixes: reference fixes; written with covariance columns where any carry one.
+            No fixes.csv is written for None or no fixes.
+
+    Raises:
+        FileExistsError: encoders.csv or fixes.csv exists already (nothing is written).
     """
     root = Path(path)
+    targets = [root / "encoders.csv"]
+    if fixes is not None and len(fixes):
+        targets.append(root / "fixes.csv")
+    for target in targets:  # refuse before writing anything
+        if target.exists():
+            raise FileExistsError(f"{target}: exists already")
     root.mkdir(parents=True, exist_ok=True)
     enc = pd.DataFrame(
         {
@@ -182,7 +220,7 @@ def write_csv_log(
         }
     )
     enc.to_csv(root / "encoders.csv", index=False, float_format="%.9f", mode="x")
-    if fixes is None:
+    if fixes is None or len(fixes) == 0:
         return
     table = {
         "t": fixes.t_s,

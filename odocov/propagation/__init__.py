@@ -15,6 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from odocov.params import RobotParams
+from odocov.propagation._blocks import outer_sum
 from odocov.propagation.exact import ExactPropagator, ExactState, exact_chunk
 from odocov.propagation.paper import PaperPropagator, PaperState, paper_chunk
 
@@ -30,7 +31,7 @@ __all__ = [
 ]
 
 #: Steps processed per block in the batch form; bounds the working memory.
-BLOCK_STEPS = 1 << 15
+BLOCK_STEPS = 1 << 12
 
 
 class Method(enum.Enum):
@@ -139,7 +140,7 @@ def propagate(
                 exact_state, nr[start:stop], nl[start:stop], params, want
             )
             poses[rows] = p_blk
-            covs[rows] = a_blk @ cp @ np.swapaxes(a_blk, -1, -2) + r_blk
+            covs[rows] = outer_sum(a_blk @ cp, a_blk) + r_blk  # A C_p A^T + P
             sens[rows] = a_blk  # type: ignore[index]
             rand[rows] = r_blk  # type: ignore[index]
         else:

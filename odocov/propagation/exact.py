@@ -23,19 +23,10 @@ import numpy as np
 import numpy.typing as npt
 
 from odocov.params import RobotParams
+from odocov.propagation._blocks import Block, block_geometry
 from odocov.propagation.kinematics import TWO_PI, model_noise, wheel_travel
 
 FloatArray = npt.NDArray[np.float64]
-
-
-def _running(start: float | FloatArray, increments: FloatArray) -> FloatArray:
-    """[start, start+x0, (start+x0)+x1, ...]: the value before and after each step.
-
-    Summed in the same order as the streaming recursion, so both agree to rounding.
-    Shape (n+1, ...) for increments of shape (n, ...).
-    """
-    head = np.broadcast_to(np.asarray(start, dtype=np.float64), increments.shape[1:])[None]
-    return np.cumsum(np.concatenate((head, increments)), axis=0)
 
 
 @dataclass(frozen=True)
@@ -71,54 +62,68 @@ def exact_chunk(
     Returns:
         (state after the block, poses (K, 3), sensitivities (K, 3, 3), random covs (K, 3, 3)).
     """
-    rr, rl, b = params.right_wheel_radius_m, params.left_wheel_radius_m, params.wheelbase_m
-    n0 = params.counts_per_revolution
-    s_r, s_l = wheel_travel(n_right, n_left, rr, rl, n0)
-    ds = 0.5 * (s_r + s_l)
-    dtheta = (s_r - s_l) / b
-    heading = _running(state.pose[2], dtheta)
-    cos_h, sin_h = np.cos(heading[:-1]), np.sin(heading[:-1])
-    dx, dy = ds * cos_h, ds * sin_h
-    x = _running(state.pose[0], dx)
-    y = _running(state.pose[1], dy)
+    b = params.wheelbase_m
+    blk = Block(n_right.shape[0], want)
+    geo = block_geometry(blk, state.pose, n_right, n_left, params)
+    cos_h, sin_h, dx, dy = geo.cos_h, geo.sin_h, geo.dx, geo.dy
 
-    # G_k columns RR, RL, b (DESIGN §2): rows x, y, theta.
-    half_r, half_l = 0.5 * TWO_PI * n_right / n0, 0.5 * TWO_PI * n_left / n0
-    g_t = np.stack((2.0 * half_r / b, -2.0 * half_l / b, -dtheta / b), axis=1)
-    a_t = _running(state.sensitivity[2], g_t)  # heading row of A, before/after each step
-    zeros = np.zeros_like(half_r)
-    g_x = np.stack((half_r * cos_h, half_l * cos_h, zeros), axis=1) - dy[:, None] * a_t[:-1]
-    g_y = np.stack((half_r * sin_h, half_l * sin_h, zeros), axis=1) + dx[:, None] * a_t[:-1]
-    a_x = _running(state.sensitivity[0], g_x)
-    a_y = _running(state.sensitivity[1], g_y)
+    # A_{k+1} = F_k A_k + G_k. Heading row: G_t = [a_R/b, -a_L/b, -dtheta/b] (DESIGN §2),
+    # so it is the cumulative wheel rotations (and heading change) over b.
+    a = state.sensitivity
+    h0 = float(state.pose[2])
+    t_cols = [
+        (a[2, 0] + geo.turn_r / b, a[2, 0] + geo.turn_r_end / b, a[2, 0] + geo.turn_r_at / b),
+        (a[2, 1] - geo.turn_l / b, a[2, 1] - geo.turn_l_end / b, a[2, 1] - geo.turn_l_at / b),
+        (
+            a[2, 2] - (geo.heading - h0) / b,
+            a[2, 2] - (geo.pose_end[2] - h0) / b,
+            a[2, 2] - (geo.pose_at[:, 2] - h0) / b,
+        ),
+    ]
+    # x, y rows: G_x = [a_R/2 cos, a_L/2 cos, 0], G_y likewise with sin; plus v_k * heading row.
+    half_r, half_l = 0.5 * geo.a_r, 0.5 * geo.a_l
+    g_x = (half_r * cos_h, half_l * cos_h, 0.0)
+    g_y = (half_r * sin_h, half_l * sin_h, 0.0)
+    x_cols = [blk.total(a[0, j], g_x[j] - dy * t_cols[j][0]) for j in range(3)]
+    y_cols = [blk.total(a[1, j], g_y[j] + dx * t_cols[j][0]) for j in range(3)]
 
     # P_{k+1} = F P F^T + Q with F = I + v e3^T, v = [-dy, dx, 0]:
     #   (F P F^T)_ij = P_ij + v_i P_2j + P_i2 v_j + v_i v_j P_22
-    q_xx, q_xy, q_xt, q_yy, q_yt, q_tt = (
-        np.broadcast_to(q, ds.shape)
-        for q in model_noise(params.model, ds, dtheta, s_r, s_l, cos_h, sin_h, b)
+    q_xx, q_xy, q_xt, q_yy, q_yt, q_tt = model_noise(
+        params.model, geo.ds, geo.dtheta, geo.s_r, geo.s_l, cos_h, sin_h, b
     )
-    p0 = state.random_cov
-    p_tt = _running(p0[2, 2], q_tt)
-    p_xt = _running(p0[0, 2], -dy * p_tt[:-1] + q_xt)
-    p_yt = _running(p0[1, 2], dx * p_tt[:-1] + q_yt)
-    p_xx = _running(p0[0, 0], -2.0 * dy * p_xt[:-1] + dy * dy * p_tt[:-1] + q_xx)
-    p_xy = _running(p0[0, 1], -dy * p_yt[:-1] + dx * p_xt[:-1] - dx * dy * p_tt[:-1] + q_xy)
-    p_yy = _running(p0[1, 1], 2.0 * dx * p_yt[:-1] + dx * dx * p_tt[:-1] + q_yy)
+    p = state.random_cov
+    p_tt, p_tt_end, p_tt_at = blk.running(p[2, 2], q_tt)
+    p_xt, p_xt_end, p_xt_at = blk.running(p[0, 2], q_xt - dy * p_tt)
+    p_yt, p_yt_end, p_yt_at = blk.running(p[1, 2], q_yt + dx * p_tt)
+    p_xx_end, p_xx_at = blk.total(p[0, 0], q_xx - 2.0 * dy * p_xt + dy * dy * p_tt)
+    p_xy_end, p_xy_at = blk.total(p[0, 1], q_xy - dy * p_yt + dx * p_xt - dx * dy * p_tt)
+    p_yy_end, p_yy_at = blk.total(p[1, 1], q_yy + 2.0 * dx * p_yt + dx * dx * p_tt)
 
-    def states_at(idx: npt.NDArray[np.intp]) -> tuple[FloatArray, FloatArray, FloatArray]:
-        pose = np.stack((x[idx], y[idx], heading[idx]), axis=-1)
-        sens = np.stack((a_x[idx], a_y[idx], a_t[idx]), axis=-2)
-        rand = np.empty(idx.shape + (3, 3))
-        rand[..., 0, 0], rand[..., 0, 1], rand[..., 0, 2] = p_xx[idx], p_xy[idx], p_xt[idx]
-        rand[..., 1, 0], rand[..., 1, 1], rand[..., 1, 2] = p_xy[idx], p_yy[idx], p_yt[idx]
-        rand[..., 2, 0], rand[..., 2, 1], rand[..., 2, 2] = p_xt[idx], p_yt[idx], p_tt[idx]
-        return pose, sens, rand
-
-    last = np.array(ds.shape[0], dtype=np.intp)
-    pose_end, sens_end, rand_end = states_at(last)
-    poses, sens, rand = states_at(np.asarray(want, dtype=np.intp) + 1)
-    return ExactState(pose_end, sens_end, rand_end), poses, sens, rand
+    end = ExactState(
+        pose=geo.pose_end,
+        sensitivity=np.array(
+            [[c[0] for c in x_cols], [c[0] for c in y_cols], [c[1] for c in t_cols]]
+        ),
+        random_cov=np.array(
+            [
+                [p_xx_end, p_xy_end, p_xt_end],
+                [p_xy_end, p_yy_end, p_yt_end],
+                [p_xt_end, p_yt_end, p_tt_end],
+            ]
+        ),
+    )
+    k = want.shape[0]
+    poses = geo.pose_at
+    sens = np.empty((k, 3, 3))
+    for j in range(3):
+        sens[:, 0, j], sens[:, 1, j], sens[:, 2, j] = x_cols[j][1], y_cols[j][1], t_cols[j][2]
+    rand = np.empty((k, 3, 3))
+    rand[:, 0, 0], rand[:, 1, 1], rand[:, 2, 2] = p_xx_at, p_yy_at, p_tt_at
+    rand[:, 0, 1] = rand[:, 1, 0] = p_xy_at
+    rand[:, 0, 2] = rand[:, 2, 0] = p_xt_at
+    rand[:, 1, 2] = rand[:, 2, 1] = p_yt_at
+    return end, poses, sens, rand
 
 
 class ExactPropagator:

@@ -72,7 +72,10 @@ def model_noise(
         )
     # |Phi_k|^2 = dx^2 + dy^2 + dtheta^2 = ds^2 + dtheta^2 (metres and radians mixed: the seed)
     norm_sq = ds * ds + dtheta * dtheta
-    q = norm_sq if model.form is ModelForm.INCREMENT_SQUARED else norm_sq**0.5
+    if model.form is ModelForm.INCREMENT_SQUARED:
+        q = norm_sq
+    else:  # np.sqrt for arrays; math.sqrt keeps the streaming form in plain floats
+        q = np.sqrt(norm_sq) if isinstance(norm_sq, np.ndarray) else math.sqrt(norm_sq)
     return (q * model.xy, 0.0, 0.0, q * model.xy, 0.0, q * model.heading)
 
 

@@ -25,10 +25,13 @@ import numpy as np
 import numpy.typing as npt
 
 from odocov.params import RobotParams
-from odocov.propagation.exact import _running
+from odocov.propagation._blocks import Block, block_geometry, outer_sum
 from odocov.propagation.kinematics import TWO_PI, model_noise, wheel_travel
 
 FloatArray = npt.NDArray[np.float64]
+
+#: The distinct entries (r, c), r <= c, of a symmetric 3x3 matrix.
+_UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 
 @dataclass(frozen=True)
@@ -66,61 +69,84 @@ def paper_chunk(
     Returns:
         (state after the block, poses (K, 3), covariances (K, 3, 3)).
     """
-    rr, rl, b = params.right_wheel_radius_m, params.left_wheel_radius_m, params.wheelbase_m
-    n0 = params.counts_per_revolution
-    sigma = params.sigma
-    s_r, s_l = wheel_travel(n_right, n_left, rr, rl, n0)
-    ds = 0.5 * (s_r + s_l)
-    dtheta = (s_r - s_l) / b
-    heading = _running(state.pose[2], dtheta)
-    cos_h, sin_h = np.cos(heading[:-1]), np.sin(heading[:-1])
-    dx, dy = ds * cos_h, ds * sin_h
-    x = _running(state.pose[0], dx)
-    y = _running(state.pose[1], dy)
+    b = params.wheelbase_m
+    s_rr, s_rl, s_b = (float(v) for v in params.sigma)
+    blk = Block(n_right.shape[0], want)
+    geo = block_geometry(blk, state.pose, n_right, n_left, params)
+    cos_h, sin_h, dx, dy = geo.cos_h, geo.sin_h, geo.dx, geo.dy
+    ds, dtheta, s_r, s_l = geo.ds, geo.dtheta, geo.s_r, geo.s_l
 
-    q_xx, q_xy, q_xt, q_yy, q_yt, q_tt = (
-        np.broadcast_to(q, ds.shape)
-        for q in model_noise(params.model, ds, dtheta, s_r, s_l, cos_h, sin_h, b)
+    q_xx, q_xy, q_xt, q_yy, q_yt, q_tt = model_noise(
+        params.model, ds, dtheta, s_r, s_l, cos_h, sin_h, b
     )
     qs = state.noise_sum
-    qsum = {
-        (0, 0): _running(qs[0, 0], q_xx),
-        (0, 1): _running(qs[0, 1], q_xy),
-        (0, 2): _running(qs[0, 2], q_xt),
-        (1, 1): _running(qs[1, 1], q_yy),
-        (1, 2): _running(qs[1, 2], q_yt),
-        (2, 2): _running(qs[2, 2], q_tt),
-    }
+    q_tt_before, q_tt_end, q_tt_at = blk.running(qs[2, 2], q_tt)
+    noise = {(2, 2): (q_tt_end, q_tt_at)}
+    for (r, c), inc in zip(
+        ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2)), (q_xx, q_xy, q_xt, q_yy, q_yt), strict=True
+    ):
+        noise[r, c] = blk.total(qs[r, c], inc)
 
-    # Heading row of M_k = J_k S_wk; its theta column is J[2,3] * s_theta = 0.
-    half_r, half_l = 0.5 * TWO_PI * n_right / n0, 0.5 * TWO_PI * n_left / n0
-    m_t = np.stack((2.0 * half_r / b, -2.0 * half_l / b, -dtheta / b), axis=1) * sigma
-    i_t = _running(state.integral[2, :3], m_t)
+    # M_k = J_k S_wk. Heading row: [a_R/b sRR, -a_L/b sRL, -dtheta/b sb, 0] (J[2,3] = 0).
+    # ...so it is the cumulative wheel rotations (and heading change) over b, scaled.
+    big_i = state.integral
+    h0 = float(state.pose[2])
+    r_scale, l_scale, b_scale = s_rr / b, -s_rl / b, -s_b / b
+    t_cols = [
+        (
+            big_i[2, 0] + r_scale * geo.turn_r,
+            big_i[2, 0] + r_scale * geo.turn_r_end,
+            big_i[2, 0] + r_scale * geo.turn_r_at,
+        ),
+        (
+            big_i[2, 1] + l_scale * geo.turn_l,
+            big_i[2, 1] + l_scale * geo.turn_l_end,
+            big_i[2, 1] + l_scale * geo.turn_l_at,
+        ),
+        (
+            big_i[2, 2] + b_scale * (geo.heading - h0),
+            big_i[2, 2] + b_scale * (geo.pose_end[2] - h0),
+            big_i[2, 2] + b_scale * (geo.pose_at[:, 2] - h0),
+        ),
+    ]
     # s_theta_k^2 = C_k[2,2] = C_0[2,2] + |I_k[2,:]|^2 + sum Q_tt
-    var_t = cov0[2, 2] + np.sum(i_t[:-1] ** 2, axis=1) + qsum[2, 2][:-1]
+    var_t = cov0[2, 2] + t_cols[0][0] ** 2 + t_cols[1][0] ** 2 + t_cols[2][0] ** 2 + q_tt_before
     s_theta = np.sqrt(np.maximum(var_t, 0.0))
-    m_x = np.stack(
-        (half_r * cos_h * sigma[0], half_l * cos_h * sigma[1], 0.0 * ds, -dy * s_theta), 1
-    )
-    m_y = np.stack(
-        (half_r * sin_h * sigma[0], half_l * sin_h * sigma[1], 0.0 * ds, dx * s_theta), 1
-    )
-    i_x = _running(state.integral[0], m_x)
-    i_y = _running(state.integral[1], m_y)
-    i_t4 = np.concatenate((i_t, np.zeros((i_t.shape[0], 1))), axis=1)
+    # x and y rows: [a_R/2 cos sRR, a_L/2 cos sRL, 0, -dy s_theta], likewise with sin, +dx.
+    half_r, half_l = 0.5 * geo.a_r * s_rr, 0.5 * geo.a_l * s_rl
+    x_cols = [
+        blk.total(big_i[0, 0], half_r * cos_h),
+        blk.total(big_i[0, 1], half_l * cos_h),
+        blk.total(big_i[0, 2], 0.0),
+        blk.total(big_i[0, 3], -dy * s_theta),
+    ]
+    y_cols = [
+        blk.total(big_i[1, 0], half_r * sin_h),
+        blk.total(big_i[1, 1], half_l * sin_h),
+        blk.total(big_i[1, 2], 0.0),
+        blk.total(big_i[1, 3], dx * s_theta),
+    ]
+    t_rows = [(c[1], c[2]) for c in t_cols] + [blk.total(big_i[2, 3], 0.0)]
 
-    def at(idx: npt.NDArray[np.intp]) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        pose = np.stack((x[idx], y[idx], heading[idx]), axis=-1)
-        integral = np.stack((i_x[idx], i_y[idx], i_t4[idx]), axis=-2)
-        noise = np.empty(idx.shape + (3, 3))
-        for (r, c), values in qsum.items():
-            noise[..., r, c] = noise[..., c, r] = values[idx]
-        cov = cov0 + integral @ np.swapaxes(integral, -1, -2) + noise
-        return pose, integral, noise, cov
+    def assemble(pick: int) -> tuple[FloatArray, FloatArray]:
+        """(integral, noise sum) at the end (pick 0) or at the wanted steps (pick 1)."""
+        integral = np.stack(
+            [
+                np.stack([np.asarray(c[pick]) for c in row], axis=-1)
+                for row in (x_cols, y_cols, t_rows)
+            ],
+            axis=-2,
+        )
+        total = np.empty(integral.shape[:-2] + (3, 3))
+        for (r, c), values in noise.items():
+            total[..., r, c] = total[..., c, r] = values[pick]
+        return integral, total
 
-    pose_end, integral_end, noise_end, _ = at(np.array(ds.shape[0], dtype=np.intp))
-    poses, _, _, covs = at(np.asarray(want, dtype=np.intp) + 1)
-    return PaperState(pose_end, integral_end, noise_end), poses, covs
+    integral_end, noise_end = assemble(0)
+    integral_at, noise_at = assemble(1)
+    # eq. 4 telescoped: C_k = C_0 + I_k I_k^T + sum Q
+    covs = cov0 + outer_sum(integral_at, integral_at) + noise_at
+    return PaperState(geo.pose_end, integral_end, noise_end), geo.pose_at, covs
 
 
 class PaperPropagator:
@@ -170,16 +196,19 @@ class PaperPropagator:
         q = model_noise(self._model, ds, dtheta, s_r, s_l, c, s, b)
         q_mat = [[q[0], q[1], q[2]], [q[1], q[3], q[4]], [q[2], q[4], q[5]]]
         big_i, cov = self._i, self._c
-        for r in range(3):
-            for col in range(3):
-                # J C_w J^T + J S_w I^T + I S_w J^T  =  M M^T + M I^T + I M^T
-                total = 0.0
-                for j in range(4):
-                    total += m[r][j] * m[col][j] + m[r][j] * big_i[col][j] + big_i[r][j] * m[col][j]
-                cov[r][col] += total + q_mat[r][col]
-        for r in range(3):
-            for j in range(4):
-                big_i[r][j] += m[r][j]
+        new_i = [
+            [i + mm for i, mm in zip(ir, mr, strict=True)] for ir, mr in zip(big_i, m, strict=True)
+        ]
+        for r, c in _UPPER:
+            # J C_w J^T + J S_w I^T + I S_w J^T = M M^T + M I^T + I M^T = M (I + M)^T + I M^T
+            mr, mc, ir, nc = m[r], m[c], big_i[r], new_i[c]
+            total = (
+                mr[0] * nc[0] + mr[1] * nc[1] + mr[2] * nc[2] + mr[3] * nc[3]
+                + ir[0] * mc[0] + ir[1] * mc[1] + ir[2] * mc[2] + ir[3] * mc[3]
+            )  # fmt: skip
+            cov[r][c] += total + q_mat[r][c]
+            cov[c][r] = cov[r][c]
+        self._i = new_i
         self._x += dx
         self._y += dy
         self._h += dtheta

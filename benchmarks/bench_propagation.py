@@ -1,0 +1,141 @@
+"""Throughput of the propagation: batch (endpoint only, every step) and streaming.
+
+Targets (issue 2): batch endpoint-only >= 10 M steps/s on 10^6 steps, streaming
+<= 20 us per step. The baseline is the straightforward loop a newcomer would
+write (one numpy 3x3 update per step), timed in the same process, so the
+ratio says what the vectorised form buys on this machine.
+
+Run:  python benchmarks/bench_propagation.py [--steps 1000000] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from odocov.params import ModelForm, ModelUncertainty, RobotParams
+from odocov.propagation import Method, make_propagator, propagate
+
+
+def _params() -> RobotParams:
+    return RobotParams(
+        counts_per_revolution=4000,
+        right_wheel_radius_m=0.0898,
+        left_wheel_radius_m=0.0898,
+        wheelbase_m=0.7543,
+        sigma_right_wheel_radius_m=2e-4,
+        sigma_left_wheel_radius_m=2e-4,
+        sigma_wheelbase_m=5e-4,
+        model=ModelUncertainty(ModelForm.INCREMENT, xy=1e-6, heading=1e-6),
+    )
+
+
+def _counts(steps: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A wandering 1 kHz drive: ~0.3 m/s with slowly varying curvature."""
+    base = 4.0 + np.cumsum(rng.normal(0, 0.05, steps)).clip(-3, 3)
+    turn = 2.0 * np.sin(np.arange(steps) / 5000.0)
+    return np.round(base + turn), np.round(base - turn)
+
+
+def _best_of(fn: Callable[[], object], repeats: int) -> float:
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _naive_exact(nr: np.ndarray, nl: np.ndarray, p: RobotParams) -> np.ndarray:
+    """The textbook loop: A, P and C as 3x3 numpy matrices updated every step."""
+    rr, rl, b, n0 = p.right_wheel_radius_m, p.left_wheel_radius_m, p.wheelbase_m, 4000.0
+    a = np.zeros((3, 3))
+    big_p = np.zeros((3, 3))
+    xi = np.diag([p.model.xy, p.model.xy, p.model.heading])
+    h = 0.0
+    for n_r, n_l in zip(nr, nl, strict=True):
+        a_r, a_l = 2 * math.pi * n_r / n0, 2 * math.pi * n_l / n0
+        s_r, s_l = rr * a_r, rl * a_l
+        ds, dth = 0.5 * (s_r + s_l), (s_r - s_l) / b
+        c, s = math.cos(h), math.sin(h)
+        g = np.array(
+            [[a_r / 2 * c, a_l / 2 * c, 0.0], [a_r / 2 * s, a_l / 2 * s, 0.0],
+             [a_r / b, -a_l / b, -dth / b]]
+        )  # fmt: skip
+        f = np.eye(3)
+        f[0, 2], f[1, 2] = -ds * s, ds * c
+        a = f @ a + g
+        big_p = f @ big_p @ f.T + math.sqrt(ds * ds + dth * dth) * xi
+        h += dth
+    return a @ p.cov_params @ a.T + big_p
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=1_000_000)
+    parser.add_argument("--stream-steps", type=int, default=200_000)
+    parser.add_argument("--baseline-steps", type=int, default=100_000)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--json", type=Path, help="also write the figures here")
+    args = parser.parse_args()
+
+    rng = np.random.default_rng(0)
+    p = _params()
+    nr, nl = _counts(args.steps, rng)
+    results: dict[str, object] = {
+        "steps": args.steps,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "machine": platform.machine(),
+    }
+    print(f"batch propagation, {args.steps:,} steps (best of {args.repeats})")
+    for method in Method:
+        t_end = _best_of(lambda m=method: propagate(nr, nl, p, method=m), args.repeats)
+        every = np.arange(args.steps + 1)
+        t_all = _best_of(lambda m=method: propagate(nr, nl, p, method=m, at=every), args.repeats)
+        rate_end, rate_all = args.steps / t_end / 1e6, args.steps / t_all / 1e6
+        print(f"  {method.value:5s}  endpoint only {rate_end:6.1f} M steps/s ({t_end * 1e3:.0f} ms)"
+              f"   every step's C {rate_all:6.1f} M steps/s ({t_all * 1e3:.0f} ms)")  # fmt: skip
+        results[f"batch_{method.value}_endpoint_msteps_per_s"] = rate_end
+        results[f"batch_{method.value}_all_steps_msteps_per_s"] = rate_all
+
+    print(f"streaming propagation, {args.stream_steps:,} steps")
+    sr, sl = nr[: args.stream_steps].tolist(), nl[: args.stream_steps].tolist()
+    for method in Method:
+        prop = make_propagator(p, method)
+
+        def run(prop: object = prop) -> None:
+            step = prop.step  # type: ignore[attr-defined]
+            for a, b in zip(sr, sl, strict=True):
+                step(a, b)
+
+        t = _best_of(run, 1)
+        us = t / args.stream_steps * 1e6
+        print(f"  {method.value:5s}  {us:5.2f} us per step")
+        results[f"stream_{method.value}_us_per_step"] = us
+
+    k = args.baseline_steps
+    t_naive = _best_of(lambda: _naive_exact(nr[:k], nl[:k], p), 1)
+    t_batch = _best_of(lambda: propagate(nr[:k], nl[:k], p), args.repeats)
+    naive_c = _naive_exact(nr[:k], nl[:k], p)
+    batch_c = propagate(nr[:k], nl[:k], p).cov[0]
+    agree = float(np.abs(naive_c - batch_c).max() / np.abs(batch_c).max())
+    print(f"baseline: textbook numpy loop (exact method), {k:,} steps")
+    print(f"  loop {k / t_naive / 1e6:.3f} M steps/s, batch {k / t_batch / 1e6:.1f} M steps/s:"
+          f" batch is {t_naive / t_batch:.0f}x faster (results agree to {agree:.1e})")  # fmt: skip
+    results["baseline_loop_msteps_per_s"] = k / t_naive / 1e6
+    results["batch_over_loop"] = t_naive / t_batch
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
