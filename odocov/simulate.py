@@ -3,8 +3,9 @@
 A run is a path made of segments (straight runs, arcs, spins on the spot). The
 controller commands wheel angles worked out with the *nominal* parameters; the
 real vehicle turns its wheels by those angles but rolls with its *true*
-parameters (drawn once per run from the declared uncertainty, or fixed), and
-each step's motion is disturbed by model noise of the declared form. The
+parameters (drawn once per run from the declared uncertainty, or fixed), moving
+on an exact arc within each control step, and each step's motion is disturbed
+by model noise of the declared form. The
 encoders report the cumulative wheel angles rounded to whole counts (angle
 times n0 / 2 pi). Reference fixes are the true pose plus the
 seed's reference noise (+-1 mm, +-47 arc-seconds at 2 sigma) at the start, the
@@ -239,9 +240,15 @@ def simulate_run(
         sd = np.sqrt(q[:, None] * np.array([model.xy, model.xy, model.heading]))
         noise = sd * rng.standard_normal((n, 3))
     x0, y0, h0 = (float(v) for v in np.asarray(start_pose, dtype=np.float64))
-    heading = h0 + np.concatenate(([0.0], np.cumsum(dtheta + noise[:, 2])))
-    inc = np.stack((ds * np.cos(heading[:-1]), ds * np.sin(heading[:-1]), dtheta), axis=1)
-    inc += noise
+    turn = dtheta + noise[:, 2]
+    heading = h0 + np.concatenate(([0.0], np.cumsum(turn)))
+    # The vehicle itself moves on an arc within each step (constant wheel speeds):
+    # chord = ds * sinc(turn / 2) along the mean heading. Odometry (eq. 1) uses the
+    # heading before the step, so it carries its own, small, integration error.
+    chord = ds * np.sinc(turn / (2.0 * math.pi))
+    mean_heading = heading[:-1] + 0.5 * turn
+    inc = np.stack((chord * np.cos(mean_heading), chord * np.sin(mean_heading), turn), axis=1)
+    inc[:, :2] += noise[:, :2]
     truth = np.empty((n + 1, 3))
     truth[0] = (x0, y0, h0)
     truth[1:] = truth[0] + np.cumsum(inc, axis=0)
