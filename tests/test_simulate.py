@@ -17,7 +17,6 @@ from odocov.simulate import (
     arc,
     parse_path,
     simulate_run,
-    spin,
     square,
     straight,
 )
