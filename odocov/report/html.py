@@ -1,0 +1,176 @@
+"""Self-contained HTML report of ``odocov verify``: one file, figures embedded as PNG data.
+
+No scripts, no external style sheets, fonts or images: the file can be attached
+to a CI run, mailed or archived and still shows everything.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+from collections.abc import Mapping
+
+from odocov.report.text import (
+    endpoint_message,
+    format_d2,
+    percent,
+    run_counts_as_failure,
+    statistics_lines,
+)
+from odocov.verify import RunCheck, Verdict, VerifyResult
+
+__all__ = ["FIGURE_TITLES", "html_report"]
+
+#: Captions of the figures, by the names the CLI gives them.
+FIGURE_TITLES = {
+    "path": "Odometric path with confidence ellipses along it (seed Fig. 12)",
+    "endpoints": "Endpoint innovations of all runs against their ellipses (seed Figs. 11, 13)",
+    "d2": "Endpoint d² of all runs against the χ² distribution with 2 degrees of freedom",
+}
+
+_STYLE = """
+body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 2em auto;
+       max-width: 75em; padding: 0 1em; color: #222; line-height: 1.4; }
+h1 { font-size: 1.6em; margin-bottom: 0.2em; }
+h2 { font-size: 1.25em; margin-top: 1.6em; border-bottom: 1px solid #ddd; }
+.verdict { display: inline-block; padding: 0.1em 0.6em; border-radius: 0.3em; color: #fff; }
+.pass { background: #2e7d32; } .fail { background: #c62828; } .error { background: #6d4c41; }
+table { border-collapse: collapse; margin: 0.5em 0; font-size: 0.92em; }
+th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: left; vertical-align: top; }
+th { background: #f3f3f3; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; }
+tr.outside td { background: #fdecea; } tr.allowed td { background: #fff8e1; }
+figure { margin: 1em 0; } figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
+figcaption { font-size: 0.9em; color: #555; }
+code { font-size: 0.92em; }
+.settings { color: #555; }
+"""
+
+
+def _e(text: object) -> str:
+    return html.escape(str(text), quote=True)
+
+
+def _run_row(run: RunCheck, result: VerifyResult) -> str:
+    end = run.endpoint
+    e = end.ellipse
+    fixes = run.fixes
+    inside_fixes = int(fixes.inside(run.confidence).sum())
+    if end.inside:
+        css, state = "", "inside"
+    elif run_counts_as_failure(run, result):
+        css, state = ' class="outside"', "outside"
+    else:
+        css, state = ' class="allowed"', "outside (allowed by the set)"
+    cells = [
+        f'<td class="num">{run.index + 1}</td>',
+        f"<td><code>{_e(run.source)}</code></td>",
+        f'<td class="num">{_e(format_d2(end.d2))}</td>',
+        f"<td>{state}</td>",
+        f'<td class="num">{_e(format_d2(end.d2_pose))}</td>',
+        f'<td class="num">{1e3 * e.semi_major_m:.3g} × {1e3 * e.semi_minor_m:.3g}'
+        f" at {math.degrees(e.orientation_rad):.0f}°</td>",
+        f'<td class="num">{1e3 * end.innovation[0]:.3g}, {1e3 * end.innovation[1]:.3g}</td>',
+        f'<td class="num">{math.degrees(end.innovation[2]):.3g}</td>',
+        f'<td class="num">{inside_fixes} / {len(fixes)}</td>',
+        f"<td>{_e('; '.join(run.notes))}</td>",
+    ]
+    return f'<tr{css} title="{_e(endpoint_message(run))}">{"".join(cells)}</tr>'
+
+
+def html_report(
+    result: VerifyResult,
+    figures: Mapping[str, bytes] | None = None,
+    settings: Mapping[str, str] | None = None,
+    title: str = "odocov verify",
+) -> str:
+    """The HTML document.
+
+    Args:
+        result: the verification.
+        figures: PNG bytes by name (``path``, ``endpoints``, ``d2``; others are shown
+            under their own name), embedded as data URIs in this order.
+        settings: shown under the heading (e.g. params file, odocov version).
+        title: the page title.
+    """
+    s = result.statistics
+    verdict = result.verdict
+    badge = "pass" if verdict is Verdict.PASS else "fail"
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f"<title>{_e(title)}: {verdict.value}</title>",
+        f"<style>{_STYLE}</style></head><body>",
+        f'<h1>{_e(title)} <span class="verdict {badge}">{verdict.value.upper()}</span>'
+        + (
+            f' <span class="verdict error">{len(result.failures)} unreadable</span>'
+            if result.failures
+            else ""
+        )
+        + "</h1>",
+    ]
+    info = {"method": result.method.value, "confidence": percent(result.confidence)}
+    info.update(settings or {})
+    parts.append(
+        '<p class="settings">'
+        + " · ".join(f"{_e(k)}: <code>{_e(v)}</code>" for k, v in info.items())
+        + "</p>"
+    )
+
+    if s is not None:
+        parts.append("<h2>Statistics</h2>")
+        rows = [
+            ("runs", str(s.runs)),
+            (f"endpoints inside their {percent(s.confidence)} ellipse", f"{s.inside}"),
+            ("outside", f"{s.outside}"),
+        ]
+        parts.append("<table>")
+        parts += [f"<tr><th>{_e(k)}</th><td>{_e(v)}</td></tr>" for k, v in rows]
+        parts += [f'<tr><td colspan="2">{_e(line)}</td></tr>' for line in statistics_lines(s)]
+        parts.append("</table>")
+        if s.reasons:
+            parts.append("<p><strong>Why it fails:</strong></p><ul>")
+            parts += [f"<li>{_e(r)}</li>" for r in s.reasons]
+            parts.append("</ul>")
+        parts.append(
+            "<p>A run is inside when its endpoint innovation e = fix − odometry satisfies"
+            f" d² = eᵀ (C_odo + C_fix)⁻¹ e ≤ χ²₂({s.confidence:g}) = {s.threshold:.3f}"
+            " in x–y (the seed's test). The set fails when a one-sided binomial test rejects"
+            f" “at most {percent(1 - s.confidence)} outside” at α = {s.alpha:g}. ANEES is the"
+            " mean endpoint d²; below its lower bound the declared uncertainty is too large"
+            " (conservative), above its upper bound too small (overconfident).</p>"
+        )
+
+    if figures:
+        parts.append("<h2>Figures</h2>")
+        for name, png in figures.items():
+            data = base64.b64encode(png).decode("ascii")
+            caption = FIGURE_TITLES.get(name, name)
+            parts.append(
+                f'<figure><img alt="{_e(caption)}" src="data:image/png;base64,{data}">'
+                f"<figcaption>{_e(caption)}</figcaption></figure>"
+            )
+
+    if result.failures:
+        parts.append("<h2>Logs that could not be verified</h2><table>")
+        parts.append("<tr><th>#</th><th>log</th><th>error</th></tr>")
+        parts += [
+            f'<tr><td class="num">{f.index + 1}</td><td><code>{_e(f.source)}</code></td>'
+            f"<td>{_e(f.message)}</td></tr>"
+            for f in result.failures
+        ]
+        parts.append("</table>")
+
+    if result.runs:
+        parts.append(f"<h2>Runs ({len(result.runs)})</h2><table>")
+        parts.append(
+            "<tr><th>#</th><th>log</th><th>d² (x–y)</th><th>endpoint</th><th>d² (pose)</th>"
+            f"<th>{percent(result.confidence)} ellipse of C_odo + C_fix [mm]</th>"
+            "<th>e x, y [mm]</th><th>e θ [°]</th><th>fixes inside</th><th>notes</th></tr>"
+        )
+        parts += [_run_row(r, result) for r in result.runs]
+        parts.append("</table>")
+    parts.append("</body></html>")
+    return "\n".join(parts) + "\n"

@@ -1,0 +1,142 @@
+"""Markdown summary of ``odocov verify``, fit for a CI job summary (GitHub-flavoured).
+
+A heading with the verdict, a table of the set statistics, then the runs that
+need a look (outside their ellipse, or unreadable) and, folded in a
+``<details>`` block, every run in input order. Lengths in millimetres.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+from odocov.report.text import format_d2, percent, run_counts_as_failure, statistics_lines
+from odocov.verify import Consistency, RunCheck, Verdict, VerifyResult
+
+__all__ = ["markdown_summary"]
+
+#: Runs listed in the folded table at most; beyond, the JSON holds them all.
+MAX_ROWS = 2000
+
+
+def _cell(text: str) -> str:
+    """Text safe inside a table cell: pipes escaped, line breaks removed."""
+    return text.replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
+
+
+def _code(text: str) -> str:
+    quoted = _cell(text).replace("`", "'")
+    return f"`{quoted}`"
+
+
+def _run_row(run: RunCheck, result: VerifyResult) -> str:
+    end = run.endpoint
+    e = end.ellipse
+    fixes = run.fixes
+    inside_fixes = int(fixes.inside(run.confidence).sum())
+    if end.inside:
+        state = "inside"
+    elif run_counts_as_failure(run, result):
+        state = "**outside**"
+    else:
+        state = "outside (allowed)"
+    return (
+        f"| {run.index + 1} | {_code(run.source)} | {format_d2(end.d2)} | {state}"
+        f" | {format_d2(end.d2_pose)} | {1e3 * e.semi_major_m:.3g} x {1e3 * e.semi_minor_m:.3g}"
+        f" at {math.degrees(e.orientation_rad):.0f}° | {1e3 * end.innovation[0]:.3g},"
+        f" {1e3 * end.innovation[1]:.3g} | {inside_fixes}/{len(fixes)} |"
+    )
+
+
+_RUN_HEADER = (
+    "| # | log | d² | endpoint | d² pose | ellipse [mm] | e x, y [mm] | fixes inside |\n"
+    "|---:|---|---:|---|---:|---|---|---:|"
+)
+
+
+def markdown_summary(
+    result: VerifyResult,
+    settings: Mapping[str, str] | None = None,
+    title: str = "odocov verify",
+) -> str:
+    """The Markdown text.
+
+    Args:
+        result: the verification.
+        settings: shown as a line under the heading (e.g. params file, method).
+        title: the heading's text before the verdict.
+    """
+    s = result.statistics
+    verdict = result.verdict
+    mark = "✅" if verdict is Verdict.PASS and not result.failures else "❌"
+    out = [f"## {title}: {mark} {verdict.value.upper()}", ""]
+    info = {"method": result.method.value, "confidence": percent(result.confidence)}
+    info.update(settings or {})
+    out += [" · ".join(f"{k}: {_code(v)}" for k, v in info.items()), ""]
+    if result.failures:
+        out += [
+            f"**{len(result.failures)} log(s) could not be verified** (exit code 2); see below.",
+            "",
+        ]
+    if s is not None:
+        lo, hi = s.inside_rate_interval
+        a_lo, a_hi = s.anees_bounds
+        anees = "inf" if not math.isfinite(s.anees) else f"{s.anees:.3g}"
+        rows = [
+            ("verdict", f"**{verdict.value}**"),
+            ("runs", str(s.runs)),
+            (
+                f"endpoints inside {percent(s.confidence)} ellipse",
+                f"{s.inside} ({percent(s.inside_rate)};"
+                f" {percent(1 - s.alpha)} interval {percent(lo)} – {percent(hi)})",
+            ),
+            (
+                f"binomial test: at most {percent(1 - s.confidence)} outside",
+                f"p = {s.p_value:.3g} (α = {s.alpha:g}): "
+                + ("rejected" if s.p_value < s.alpha else "not rejected")
+                + (" — single run: passes iff inside" if s.runs == 1 else ""),
+            ),
+            (
+                "ANEES (x–y, expected 2)",
+                f"{anees} in [{a_lo:.3g}, {a_hi:.3g}]: **{s.consistency.value}**",
+            ),
+            (
+                f"full-pose endpoints inside (χ²₃, {percent(s.confidence)})",
+                str(sum(r.endpoint.inside_pose for r in result.runs)),
+            ),
+        ]
+        if s.strict:
+            rows.append(("strict", "any endpoint outside fails"))
+        out += ["| | |", "|---|---|"]
+        out += [f"| {_cell(k)} | {v} |" for k, v in rows]
+        out.append("")
+        if s.reasons:
+            out += ["**Why it fails**", ""] + [f"- {_cell(r)}" for r in s.reasons] + [""]
+        elif s.consistency is not Consistency.CONSISTENT:
+            out += [f"Note: {statistics_lines(s)[-1]}.", ""]
+
+    outside = [r for r in result.runs if not r.inside]
+    if outside:
+        out += [f"### Endpoints outside their ellipse ({len(outside)})", "", _RUN_HEADER]
+        out += [_run_row(r, result) for r in outside[:MAX_ROWS]]
+        out.append("")
+    if result.failures:
+        out += ["### Logs that could not be verified", "", "| # | log | error |", "|---:|---|---|"]
+        out += [
+            f"| {f.index + 1} | {_code(f.source)} | {_cell(f.message)} |" for f in result.failures
+        ]
+        out.append("")
+    if result.runs:
+        out += [
+            "<details>",
+            f"<summary>All runs ({len(result.runs)})</summary>",
+            "",
+            _RUN_HEADER,
+        ]
+        out += [_run_row(r, result) for r in result.runs[:MAX_ROWS]]
+        if len(result.runs) > MAX_ROWS:
+            out.append(
+                f"| … | {len(result.runs) - MAX_ROWS} more runs in the JSON report | | | | | | |"
+            )
+        out += ["", "</details>", ""]
+    return "\n".join(out)

@@ -1,0 +1,472 @@
+"""Figures of ``odocov verify``, rendered with matplotlib's Agg canvas to PNG bytes.
+
+- :func:`path_png`: the odometric path with confidence ellipses along it (seed Fig. 12);
+- :func:`endpoints_png`: endpoint innovations of all runs against their ellipses,
+  in millimetres and whitened (seed Figs. 11 and 13);
+- :func:`d2_png`: the endpoint d2 of all runs against the chi-square distribution.
+
+matplotlib is imported inside the functions (it is slow to import and only reports
+need it), figures are built on an Agg canvas without pyplot (no global state), and
+the functions return the PNG bytes; writing them is the caller's business. Every
+figure stays readable from 1 run to thousands: many runs are drawn thin and
+translucent, ellipses and tracks are decimated, and points far outside the axes are
+pinned to the border and counted rather than squeezing everything else.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+from scipy import stats
+
+from odocov.ellipse import chi2_quantile, confidence_ellipse
+from odocov.report.text import percent
+from odocov.verify import DOF_XY, RunCheck
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+FloatArray = npt.NDArray[np.float64]
+
+__all__ = ["d2_png", "endpoints_png", "path_png"]
+
+#: Colours (matplotlib's tab palette): inside, outside, ellipses, other runs.
+INSIDE = "tab:blue"
+OUTSIDE = "tab:red"
+ELLIPSE = "tab:orange"
+OTHERS = "0.55"
+
+
+def _figure(width_in: float, height_in: float, **margins: float) -> Figure:
+    """A figure on its own Agg canvas; fixed margins (a layout engine doubles the render time)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width_in, height_in))
+    FigureCanvasAgg(fig)
+    fig.subplots_adjust(**{"left": 0.1, "right": 0.97, "bottom": 0.1, "top": 0.93, **margins})
+    return fig
+
+
+def _png(fig: Figure, dpi: int) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": "odocov"})
+    return buf.getvalue()
+
+
+def _spread(count: int, at_most: int) -> npt.NDArray[np.intp]:
+    """Up to ``at_most`` indices spread evenly over range(count), first and last included."""
+    if count <= at_most:
+        return np.arange(count)
+    return np.unique(np.round(np.linspace(0, count - 1, at_most)).astype(np.intp))
+
+
+def _ellipse_points(cov_xy: FloatArray, confidence: float, points: int = 73) -> FloatArray:
+    """(points, 2) outline of the confidence ellipse of a (2, 2) covariance, centred at 0."""
+    e = confidence_ellipse(cov_xy, confidence)
+    t = np.linspace(0.0, 2.0 * math.pi, points)
+    c, s = math.cos(e.orientation_rad), math.sin(e.orientation_rad)
+    u = e.semi_major_m * np.cos(t)
+    v = e.semi_minor_m * np.sin(t)
+    return np.stack((c * u - s * v, s * u + c * v), axis=1)
+
+
+def _nice_factor(raw: float) -> float:
+    """The largest of 1, 2, 5 x 10^k not above ``raw`` (at least 1)."""
+    if not math.isfinite(raw) or raw <= 1.0:
+        return 1.0
+    exponent = math.floor(math.log10(raw))
+    for mantissa in (5.0, 2.0, 1.0):
+        if mantissa * 10.0**exponent <= raw:
+            return mantissa * 10.0**exponent
+    return 10.0**exponent
+
+
+def _alpha_for(count: int) -> float:
+    """Line/marker opacity that keeps overlapping runs readable."""
+    return float(np.clip(3.0 / math.sqrt(max(count, 1)), 0.08, 0.9))
+
+
+def _pin(points: FloatArray, limit: float) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    """Points clipped into the square [-limit, limit]^2, and which ones were moved."""
+    beyond = np.any(~np.isfinite(points) | (np.abs(points) > limit), axis=1)
+    pinned = np.clip(np.nan_to_num(points, nan=0.0, posinf=limit, neginf=-limit), -limit, limit)
+    return pinned, beyond
+
+
+def _short(source: str, width: int = 40) -> str:
+    return source if len(source) <= width else "…" + source[-(width - 1) :]
+
+
+def path_png(
+    runs: Sequence[RunCheck],
+    *,
+    ellipses: int = 12,
+    max_tracks: int = 300,
+    dpi: int = 120,
+) -> bytes:
+    """The odometric path with confidence ellipses along it (seed Fig. 12).
+
+    Of the runs with a track, the one with the largest endpoint d2 is drawn with
+    its ellipses of C_odo (magnified by a round factor when they would be too small
+    to see on a path metres long; the factor is in the legend) and its reference
+    fixes; the tracks of the other runs are drawn thin behind it.
+
+    Args:
+        runs: checked runs; those with a track (``check_run(track_points=...)``) are drawn.
+        ellipses: about how many ellipses along the shown run.
+        max_tracks: draw at most this many tracks (evenly chosen).
+        dpi: resolution of the PNG.
+
+    Raises:
+        ValueError: no run has a track.
+    """
+    from matplotlib.collections import LineCollection
+
+    tracked = [r for r in runs if r.track_pose.shape[0] >= 2]
+    if not tracked:
+        raise ValueError("no run has a track to draw (check runs with track_points)")
+    # The run with the largest endpoint d2 is the one worth a look (the first of equals).
+    worst = int(np.argmax([r.d2 for r in tracked]))
+    shown = tracked[worst]
+    fig = _figure(7.5, 6.0)
+    ax = fig.add_subplot()
+    others = [tracked[i] for i in _spread(len(tracked), max_tracks) if i != worst]
+    if others:
+        lines = LineCollection(
+            [r.track_pose[:, :2] for r in others],
+            colors=OTHERS,
+            linewidths=0.8,
+            alpha=_alpha_for(len(others)),
+            label=f"odometry, {len(others)} other run{'s' if len(others) > 1 else ''}",
+            zorder=1,
+        )
+        ax.add_collection(lines)
+    xy = shown.track_pose[:, :2]
+    label = f"odometry ({_short(shown.source)}"
+    label += ", largest endpoint d²)" if len(tracked) > 1 else ")"
+    ax.plot(xy[:, 0], xy[:, 1], color=INSIDE, lw=1.6, label=label)
+
+    idx = _spread(xy.shape[0] - 1, ellipses) + 1  # skip the start: C_0 only
+    outlines = [_ellipse_points(shown.track_cov[i, :2, :2], shown.confidence) for i in idx]
+    a_max = max(float(np.max(np.hypot(o[:, 0], o[:, 1]))) for o in outlines)
+    extent = max(float(np.ptp(xy[:, 0])), float(np.ptp(xy[:, 1])), 1e-3)
+    factor = _nice_factor(0.07 * extent / a_max) if a_max > 0 else 1.0
+    ax.add_collection(
+        LineCollection(
+            [xy[i] + factor * o for i, o in zip(idx, outlines, strict=True)],
+            colors=ELLIPSE,
+            linewidths=1.2,
+            label=f"{percent(shown.confidence)} ellipses of C_odo"
+            + (f", magnified ×{factor:g}" if factor != 1 else ""),
+            zorder=3,
+        )
+    )
+    # Fixes drawn at odometry + factor * innovation, so they sit against the magnified
+    # ellipses as the real fixes sit against the real ones.
+    ref = shown.fixes.odometry[:, :2] + factor * shown.fixes.innovation[:, :2]
+    ax.plot(
+        ref[:, 0],
+        ref[:, 1],
+        "k+",
+        ms=9,
+        mew=1.4,
+        ls="none",
+        label="reference fixes" + (f" (offset from odometry ×{factor:g})" if factor != 1 else ""),
+        zorder=4,
+    )
+    ax.plot(*shown.start.pose[:2], "ko", ms=5, mfc="none", label="start", zorder=4)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view()
+    ax.margins(0.08)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, lw=0.4, alpha=0.6)
+    title = f"Odometric path, {shown.method.value} method"
+    if len(tracked) > 1:
+        title += f" ({len(tracked)} runs)"
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize="small", framealpha=0.85)
+    return _png(fig, dpi)
+
+
+def _whiten(e: FloatArray, s: FloatArray) -> FloatArray:
+    """S^-1/2 e for each run: (n, 2) from (n, 2) and (n, 2, 2); inf along zero variance."""
+    out = np.empty_like(e)
+    for i in range(e.shape[0]):
+        values, vectors = np.linalg.eigh(0.5 * (s[i] + s[i].T))
+        proj = vectors.T @ e[i]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scaled = np.where(values > 0, proj / np.sqrt(np.maximum(values, 0.0)), np.inf)
+        scaled = np.where((values <= 0) & (proj == 0), 0.0, scaled)
+        out[i] = vectors @ np.nan_to_num(scaled, nan=np.inf)
+    return out
+
+
+def _scatter_runs(ax: Axes, pts: FloatArray, inside: npt.NDArray[np.bool_], limit: float) -> None:
+    pinned, beyond = _pin(pts, limit)
+    n = pts.shape[0]
+    size = 36.0 if n <= 20 else (14.0 if n <= 200 else 7.0)
+    alpha = 1.0 if n <= 50 else 0.6
+    for mask, colour, marker, label in (
+        (inside, INSIDE, "o", "inside"),
+        (~inside, OUTSIDE, "X", "outside"),
+    ):
+        keep = mask & ~beyond
+        if np.any(mask):
+            ax.scatter(
+                pinned[keep, 0],
+                pinned[keep, 1],
+                s=size,
+                c=colour,
+                marker=marker,
+                alpha=alpha,
+                linewidths=0,
+                label=f"{label} ({int(mask.sum())})",
+                zorder=3,
+            )
+        out = mask & beyond
+        if np.any(out):
+            ax.scatter(
+                pinned[out, 0],
+                pinned[out, 1],
+                s=size * 1.5,
+                facecolors="none",
+                edgecolors=colour,
+                marker="D",
+                label=f"{label}, beyond the axes ({int(out.sum())})",
+                zorder=3,
+            )
+    ax.set_xlim(-limit * 1.02, limit * 1.02)
+    ax.set_ylim(-limit * 1.02, limit * 1.02)
+    ax.set_aspect("equal")
+    ax.grid(True, lw=0.4, alpha=0.6)
+    ax.axhline(0.0, color="0.3", lw=0.5)
+    ax.axvline(0.0, color="0.3", lw=0.5)
+
+
+def _limit(pts: FloatArray, floor: float) -> float:
+    finite = np.abs(pts[np.all(np.isfinite(pts), axis=1)])
+    spread = float(np.quantile(finite, 0.99)) if finite.size else 0.0
+    return max(floor, 1.1 * spread, 1e-12)
+
+
+def endpoints_png(runs: Sequence[RunCheck], *, max_ellipses: int = 100, dpi: int = 120) -> bytes:
+    """Endpoint innovations of all runs against their ellipses (seed Figs. 11 and 13).
+
+    Left: e_xy = fix - odometry in millimetres with each run's confidence ellipse of
+    C_odo + C_fix (thin; at most ``max_ellipses``) and, for several runs, the
+    ellipse of their mean test covariance. Right: the whitened innovations
+    S^-1/2 e_xy against the circle of radius sqrt(chi2_2(p)), comparable across runs
+    of different paths.
+
+    Raises:
+        ValueError: no runs.
+    """
+    from matplotlib.collections import LineCollection
+
+    if not runs:
+        raise ValueError("no runs to draw")
+    confidence = runs[0].confidence
+    ends = [r.endpoint for r in runs]
+    e_mm = 1e3 * np.array([f.innovation[:2] for f in ends])
+    s_xy = np.array([f.cov_test[:2, :2] for f in ends])
+    inside = np.array([f.inside for f in ends], dtype=bool)
+    n = len(runs)
+
+    fig = _figure(11.5, 5.4, left=0.07, right=0.985, wspace=0.2)
+    ax_mm, ax_w = fig.subplots(1, 2)
+    chosen = _spread(n, max_ellipses)
+    outlines = [1e3 * _ellipse_points(s_xy[i], confidence) for i in chosen]
+    mean_outline = 1e3 * _ellipse_points(np.mean(s_xy, axis=0), confidence)
+    if n > 1:
+        ax_mm.add_collection(
+            LineCollection(
+                outlines,
+                colors=ELLIPSE,
+                linewidths=0.7,
+                alpha=_alpha_for(len(outlines)),
+                label=f"ellipse of each run ({len(outlines)} drawn)",
+                zorder=1,
+            )
+        )
+    ax_mm.plot(
+        mean_outline[:, 0],
+        mean_outline[:, 1],
+        color="k" if n > 1 else ELLIPSE,
+        lw=1.6,
+        label=f"{percent(confidence)} ellipse of "
+        + ("mean C_odo + C_fix" if n > 1 else "C_odo + C_fix"),
+        zorder=2,
+    )
+    reach = max(
+        float(np.max(np.abs(np.concatenate(outlines)))), float(np.max(np.abs(mean_outline)))
+    )
+    _scatter_runs(ax_mm, e_mm, inside, _limit(e_mm, 1.15 * reach))
+    ax_mm.set_xlabel("Δx = x_ref − x_odo [mm]")
+    ax_mm.set_ylabel("Δy = y_ref − y_odo [mm]")
+    ax_mm.set_title("Endpoint innovation")
+    ax_mm.legend(loc="upper left", fontsize="small", framealpha=0.85)
+
+    z = _whiten(e_mm * 1e-3, s_xy)
+    radius = math.sqrt(chi2_quantile(confidence, DOF_XY))
+    t = np.linspace(0.0, 2.0 * math.pi, 145)
+    ax_w.plot(
+        radius * np.cos(t),
+        radius * np.sin(t),
+        color="k",
+        lw=1.6,
+        label=f"{percent(confidence)}: radius √χ²₂ = {radius:.3f}",
+        zorder=2,
+    )
+    _scatter_runs(ax_w, z, inside, _limit(z, 1.3 * radius))
+    ax_w.set_xlabel("whitened Δ along x  (S^-1/2 e) [1]")
+    ax_w.set_ylabel("whitened Δ along y [1]")
+    ax_w.set_title(f"Whitened: {int(inside.sum())} of {n} inside ({percent(float(inside.mean()))})")
+    ax_w.legend(loc="upper left", fontsize="small", framealpha=0.85)
+    return _png(fig, dpi)
+
+
+def _ecdf(values: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Step points (x, F) of the empirical CDF over all values (inf counts, off the axis)."""
+    n = values.shape[0]
+    x = np.sort(values[np.isfinite(values)])
+    f = np.arange(1, x.shape[0] + 1) / n
+    return x, f
+
+
+def d2_png(runs: Sequence[RunCheck], *, alpha: float = 0.05, dpi: int = 120) -> bytes:
+    """The endpoint d2 of all runs against the chi-square distribution with 2 dof.
+
+    Left: the empirical CDF of the endpoint d2 (and of the d2 at every compared fix,
+    when runs have more than one) against the chi2_2 CDF, with the DKW band at
+    1 - ``alpha`` for n runs, on a logarithmic d2 axis. Right: the histogram of the
+    endpoint d2 (a rug of the values for fewer than 20 runs) against the chi2_2
+    density; values beyond the axis are counted.
+
+    Raises:
+        ValueError: no runs.
+    """
+    if not runs:
+        raise ValueError("no runs to draw")
+    confidence = runs[0].confidence
+    d2 = np.array([r.d2 for r in runs], dtype=np.float64)
+    all_d2 = np.concatenate([r.fixes.d2 for r in runs])
+    n = d2.shape[0]
+    threshold = chi2_quantile(confidence, DOF_XY)
+    chi2 = stats.chi2(DOF_XY)
+    finite = d2[np.isfinite(d2)]
+    anees = float(np.mean(d2))
+
+    fig = _figure(11.5, 4.8, left=0.065, right=0.985, bottom=0.11, top=0.92, wspace=0.16)
+    ax_cdf, ax_pdf = fig.subplots(1, 2)
+
+    positive = finite[finite > 0]
+    lo = min(1e-3, float(positive.min()) * 0.5) if positive.size else 1e-3
+    hi = max(chi2.ppf(0.999) * 1.3, float(finite.max()) * 1.5 if finite.size else 0.0)
+    grid = np.geomspace(lo, hi, 400)
+    ax_cdf.plot(grid, chi2.cdf(grid), color="k", lw=1.4, label="χ²₂ CDF", zorder=2)
+    if n > 1:
+        eps = math.sqrt(math.log(2.0 / alpha) / (2.0 * n))
+        ax_cdf.fill_between(
+            grid,
+            np.clip(chi2.cdf(grid) - eps, 0, 1),
+            np.clip(chi2.cdf(grid) + eps, 0, 1),
+            color="k",
+            alpha=0.1,
+            lw=0,
+            label=f"{percent(1 - alpha)} band for {n} runs (DKW)",
+        )
+    if all_d2.shape[0] > n:
+        x_all, f_all = _ecdf(all_d2)
+        ax_cdf.step(
+            np.maximum(np.concatenate(([lo], x_all)), lo),
+            np.concatenate(([0.0], f_all)),
+            where="post",
+            color=OTHERS,
+            lw=1.0,
+            ls="--",
+            label=f"all {all_d2.shape[0]} compared fixes",
+        )
+    x_end, f_end = _ecdf(d2)
+    ax_cdf.step(
+        np.maximum(np.concatenate(([lo], x_end, [hi])), lo),
+        np.concatenate(([0.0], f_end, [f_end[-1] if f_end.size else 0.0])),
+        where="post",
+        color=INSIDE,
+        lw=1.6,
+        label=f"endpoints ({n} run{'s' if n > 1 else ''})",
+        zorder=3,
+    )
+    if n <= 20:
+        ax_cdf.plot(np.maximum(x_end, lo), f_end, "o", color=INSIDE, ms=4, zorder=3)
+    ax_cdf.axvline(
+        threshold, color=OUTSIDE, ls=":", lw=1.2, label=f"χ²₂({confidence:g}) = {threshold:.3f}"
+    )
+    ax_cdf.set_xscale("log")
+    ax_cdf.set_xlim(lo, hi)
+    ax_cdf.set_ylim(0.0, 1.02)
+    ax_cdf.set_xlabel("d² (x–y, squared Mahalanobis distance) [1]")
+    ax_cdf.set_ylabel("fraction of runs with d² ≤ value")
+    ax_cdf.set_title("Empirical CDF against χ² with 2 dof")
+    ax_cdf.grid(True, lw=0.3, alpha=0.5)
+    ax_cdf.legend(loc="upper left", fontsize="small", framealpha=0.85)
+
+    top = max(1.6 * threshold, 1.05 * float(np.quantile(finite, 0.99)) if finite.size else 0.0)
+    x_pdf = np.linspace(0.0, top, 300)
+    ax_pdf.plot(x_pdf, chi2.pdf(x_pdf), color="k", lw=1.4, label="χ²₂ density", zorder=2)
+    over = int(np.count_nonzero(~(d2 <= top)))
+    shown = d2[d2 <= top]
+    heights = np.zeros(0)
+    if n >= 20:
+        bins = int(np.clip(math.sqrt(n) * 1.5, 10, 60))
+        heights, _, _ = ax_pdf.hist(
+            shown,
+            bins=np.linspace(0.0, top, bins + 1),
+            weights=np.full(shown.shape[0], 1.0 / (n * top / bins)),
+            color=INSIDE,
+            alpha=0.55,
+            label="endpoints (density)",
+            zorder=1,
+        )
+    else:
+        inside = shown <= threshold
+        for mask, colour, label in ((inside, INSIDE, "inside"), (~inside, OUTSIDE, "outside")):
+            if np.any(mask):
+                ax_pdf.vlines(
+                    shown[mask],
+                    -0.03,
+                    0.03,
+                    colors=colour,
+                    linewidths=2,
+                    label=f"endpoint d², {label} ({int(mask.sum())})",
+                )
+    ax_pdf.axvline(threshold, color=OUTSIDE, ls=":", lw=1.2, label="limit of the ellipse")
+    ax_pdf.set_xlim(0.0, top)
+    # Keep the histogram visible when it lies far from the density (an overconfident set).
+    peak = float(np.max(heights)) if heights.size else 0.0
+    ax_pdf.set_ylim(-0.03 if n < 20 else 0.0, 1.1 * max(peak, float(chi2.pdf(0.02 * top))))
+    ax_pdf.set_xlabel("d² (x–y) [1]")
+    ax_pdf.set_ylabel("density [1]")
+    anees_text = "inf" if not math.isfinite(anees) else f"{anees:.3g}"
+    title = f"Endpoint d²: ANEES = {anees_text} (expected 2)"
+    ax_pdf.set_title(title)
+    if over:
+        ax_pdf.text(
+            0.98,
+            0.6,
+            f"{over} run{'s' if over > 1 else ''} beyond d² = {top:.3g} →",
+            transform=ax_pdf.transAxes,
+            ha="right",
+            fontsize="small",
+            color=OUTSIDE,
+        )
+    ax_pdf.grid(True, lw=0.3, alpha=0.5)
+    ax_pdf.legend(loc="upper right", fontsize="small", framealpha=0.85)
+    return _png(fig, dpi)

@@ -1,0 +1,592 @@
+"""Compatibility of the propagated odometry with a reference system (DESIGN §5).
+
+A run starts at its first reference fix: that fix's pose is X_0 and its
+covariance C_0. At every later fix the odometric pose and covariance C_odo are
+taken at the fix time (linear interpolation of cumulative counts between encoder
+samples) and compared with the fix::
+
+    e = fix - odometry                      (heading difference wrapped to (-pi, pi])
+    S = C_odo + C_fix                       test covariance
+    d2      = e_xy^T S_xy^-1 e_xy           inside <=> d2 <= chi2_2(p)     (the seed's test)
+    d2_pose = e^T S^-1 e                    inside <=> d2_pose <= chi2_3(p)
+
+The seed's verdict on a run is the x-y test at its endpoint (the last fix); the
+other fixes are reported too. Over n runs with m endpoints outside, the set
+passes unless a one-sided binomial test rejects "P(outside) <= 1 - p" at alpha;
+ANEES, the mean endpoint d2, is checked against its two-sided chi-square bounds
+(n * ANEES ~ chi2(2 n) when the declared uncertainty is right), so that both an
+overconfident and an overly conservative declaration are found.
+
+Everything here works on in-memory :class:`~odocov.log.Log` objects and returns
+frozen dataclasses; reading files, parallel work and rendering live elsewhere.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy import stats
+
+from odocov.ellipse import Ellipse, chi2_quantile, confidence_ellipse
+from odocov.errors import LogFormatError
+from odocov.log import Log
+from odocov.params import RobotParams
+from odocov.propagation import Method
+from odocov.propagation.kinematics import wrap_angle
+from odocov.replay import Start, replay
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+__all__ = [
+    "Consistency",
+    "FixCheck",
+    "FixSeries",
+    "LogFailure",
+    "RunCheck",
+    "SetStatistics",
+    "Verdict",
+    "VerifyResult",
+    "check_run",
+    "mahalanobis_squared",
+    "set_statistics",
+    "summarize",
+    "verify_logs",
+]
+
+#: Degrees of freedom of the seed's x-y test and of the full-pose test.
+DOF_XY = 2
+DOF_POSE = 3
+
+
+class Verdict(enum.Enum):
+    """Outcome of a verification (exit code 0 for PASS, 1 for FAIL)."""
+
+    PASS = "pass"
+    FAIL = "fail"
+
+
+class Consistency(enum.Enum):
+    """What ANEES says about the declared uncertainty."""
+
+    CONSISTENT = "consistent"  # ANEES inside its two-sided chi-square bounds
+    OVERCONFIDENT = "overconfident"  # above the upper bound: declared uncertainty too small
+    CONSERVATIVE = "conservative"  # below the lower bound: declared uncertainty too large
+
+
+def _readonly(a: npt.ArrayLike) -> FloatArray:
+    arr: FloatArray = np.array(a, dtype=np.float64)
+    arr.setflags(write=False)
+    return arr
+
+
+def _check_probability(name: str, value: float) -> None:
+    if not (math.isfinite(value) and 0.0 < value < 1.0):
+        raise ValueError(f"{name} must lie strictly between 0 and 1, got {value!r}")
+
+
+def mahalanobis_squared(e: npt.ArrayLike, cov: npt.ArrayLike) -> FloatArray:
+    """Squared Mahalanobis distances e_i^T S_i^-1 e_i, one per row.
+
+    A singular S is handled through its eigen-decomposition: a component of e
+    along a direction of zero variance gives an infinite distance, a zero
+    component there contributes nothing.
+
+    Args:
+        e: (K, n) differences.
+        cov: (K, n, n) symmetric positive semi-definite covariances.
+
+    Returns:
+        (K,) d2 values (non-negative, possibly inf).
+    """
+    e = np.asarray(e, dtype=np.float64)
+    s = np.asarray(cov, dtype=np.float64)
+    s = 0.5 * (s + np.swapaxes(s, -1, -2))
+    try:
+        # Cholesky rather than an inverse: S = L L^T, d2 = |L^-1 e|^2.
+        chol = np.linalg.cholesky(s)
+        z = np.linalg.solve(chol, e[..., None])[..., 0]
+        return np.asarray(np.sum(z * z, axis=-1), dtype=np.float64)
+    except np.linalg.LinAlgError:
+        pass
+    out = np.empty(e.shape[0])
+    for i in range(e.shape[0]):
+        values, vectors = np.linalg.eigh(s[i])
+        proj = vectors.T @ e[i]
+        tol = 1e-12 * max(float(values[-1]), 0.0)
+        null = values <= tol
+        scale = max(float(np.max(np.abs(e[i]))), 1.0) * 1e-12
+        if np.any(np.abs(proj[null]) > scale):
+            out[i] = math.inf
+        else:
+            out[i] = float(np.sum(proj[~null] ** 2 / values[~null]))
+    return out
+
+
+@dataclass(frozen=True)
+class FixCheck:
+    """The test at one reference fix.
+
+    Attributes:
+        t_s: fix time [s].
+        odometry: (3,) odometric [x, y, theta] at t_s (m, m, rad; heading wrapped).
+        reference: (3,) the fix [x, y, theta].
+        cov_odo: (3, 3) C_odo, the propagated covariance at t_s.
+        cov_fix: (3, 3) C_fix, the fix's covariance (zero when it carries none).
+        innovation: (3,) e = fix - odometry, heading wrapped to (-pi, pi].
+        d2: x-y squared Mahalanobis distance (chi2 with 2 dof).
+        d2_pose: full-pose squared Mahalanobis distance (chi2 with 3 dof).
+        inside: d2 <= chi2_2(confidence), the seed's test.
+        inside_pose: d2_pose <= chi2_3(confidence).
+        confidence: p of the ellipses.
+    """
+
+    t_s: float
+    odometry: FloatArray
+    reference: FloatArray
+    cov_odo: FloatArray
+    cov_fix: FloatArray
+    innovation: FloatArray
+    d2: float
+    d2_pose: float
+    inside: bool
+    inside_pose: bool
+    confidence: float
+
+    @property
+    def cov_test(self) -> FloatArray:
+        """(3, 3) S = C_odo + C_fix."""
+        return np.asarray(self.cov_odo + self.cov_fix, dtype=np.float64)
+
+    @property
+    def ellipse(self) -> Ellipse:
+        """The confidence ellipse of the x-y test covariance S_xy (centred on the odometry)."""
+        return confidence_ellipse(self.cov_test[:2, :2], self.confidence)
+
+
+@dataclass(frozen=True)
+class FixSeries:
+    """The tests at every compared fix of a run (all fixes after the first), in time order.
+
+    Attributes:
+        t_s: (K,) fix times [s].
+        odometry: (K, 3) odometric poses at those times (heading wrapped).
+        reference: (K, 3) the fixes.
+        cov_odo: (K, 3, 3) propagated covariances.
+        cov_fix: (K, 3, 3) fix covariances.
+        innovation: (K, 3) fix - odometry (heading wrapped).
+        d2: (K,) x-y squared Mahalanobis distances.
+        d2_pose: (K,) full-pose squared Mahalanobis distances.
+    """
+
+    t_s: FloatArray
+    odometry: FloatArray
+    reference: FloatArray
+    cov_odo: FloatArray
+    cov_fix: FloatArray
+    innovation: FloatArray
+    d2: FloatArray
+    d2_pose: FloatArray
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+    def inside(self, confidence: float) -> BoolArray:
+        """(K,) x-y test results at ``confidence``."""
+        return np.asarray(self.d2 <= chi2_quantile(confidence, DOF_XY))
+
+    def inside_pose(self, confidence: float) -> BoolArray:
+        """(K,) full-pose test results at ``confidence``."""
+        return np.asarray(self.d2_pose <= chi2_quantile(confidence, DOF_POSE))
+
+    def at(self, i: int, confidence: float) -> FixCheck:
+        """The test at the i-th compared fix (negative indices count from the end)."""
+        return FixCheck(
+            t_s=float(self.t_s[i]),
+            odometry=self.odometry[i],
+            reference=self.reference[i],
+            cov_odo=self.cov_odo[i],
+            cov_fix=self.cov_fix[i],
+            innovation=self.innovation[i],
+            d2=float(self.d2[i]),
+            d2_pose=float(self.d2_pose[i]),
+            inside=bool(self.d2[i] <= chi2_quantile(confidence, DOF_XY)),
+            inside_pose=bool(self.d2_pose[i] <= chi2_quantile(confidence, DOF_POSE)),
+            confidence=confidence,
+        )
+
+
+@dataclass(frozen=True)
+class RunCheck:
+    """Verification of one run against its reference fixes.
+
+    Attributes:
+        source: the log's source (a path).
+        method: the propagation method used.
+        confidence: p of the tests (e.g. 0.95).
+        start: the run's start (its first fix).
+        fixes: the tests at every later fix; the last is the endpoint.
+        track_t_s: (T,) times of a decimated odometric track, or empty.
+        track_pose: (T, 3) odometric poses along it.
+        track_cov: (T, 3, 3) their covariances.
+        notes: remarks a report should carry (e.g. fixes that could not be compared).
+        index: position of the log in the input (for ordering reports).
+    """
+
+    source: str
+    method: Method
+    confidence: float
+    start: Start
+    fixes: FixSeries
+    track_t_s: FloatArray
+    track_pose: FloatArray
+    track_cov: FloatArray
+    notes: tuple[str, ...] = ()
+    index: int = 0
+
+    @property
+    def endpoint(self) -> FixCheck:
+        """The seed's test: the last fix."""
+        return self.fixes.at(-1, self.confidence)
+
+    @property
+    def d2(self) -> float:
+        """Endpoint x-y d2."""
+        return float(self.fixes.d2[-1])
+
+    @property
+    def inside(self) -> bool:
+        """Endpoint inside the x-y ellipse: the run's verdict."""
+        return self.endpoint.inside
+
+
+@dataclass(frozen=True)
+class LogFailure:
+    """A log that could not be verified (unreadable or unusable input).
+
+    Attributes:
+        source: the path as given.
+        message: one line saying what is wrong.
+        index: position of the log in the input.
+    """
+
+    source: str
+    message: str
+    index: int = 0
+
+
+def check_run(
+    log: Log,
+    params: RobotParams,
+    method: Method = Method.EXACT,
+    *,
+    confidence: float = 0.95,
+    track_points: int | None = None,
+    index: int = 0,
+) -> RunCheck:
+    """Test a run's propagated uncertainty against its reference fixes (DESIGN §5).
+
+    Fixes later than the last encoder sample cannot be compared and are left out
+    (with a note); the endpoint is the last fix that can be.
+
+    Args:
+        log: the run, with at least two reference fixes inside the encoder log.
+        params: declared parameters and uncertainty.
+        method: EXACT or PAPER.
+        confidence: p of the tests, in (0, 1).
+        track_points: keep an odometric track of about this many poses (for plots);
+            None keeps none.
+        index: position of the log in the input, carried into the result.
+
+    Raises:
+        LogFormatError: the log has no fixes, the first fix lies outside the
+            encoder log, or no later fix can be compared.
+        ValueError: confidence outside (0, 1), track_points below 1.
+    """
+    _check_probability("confidence", confidence)
+    if len(log.fixes) == 0:
+        raise LogFormatError(
+            f"{log.source}: no reference fixes; verify needs a fix at the start and at least"
+            " one later fix"
+        )
+    if len(log.encoders) == 0:
+        raise LogFormatError(f"{log.source}: the log holds no encoder samples")
+    fix_t = log.fixes.t_s
+    t_end = float(log.encoders.t_s[-1])
+    compared = np.flatnonzero((fix_t > fix_t[0]) & (fix_t <= t_end))
+    notes = list(log.notes)
+    late = int(np.count_nonzero(fix_t > t_end))
+    if late:
+        notes.append(
+            f"{late} reference fix(es) after the last encoder sample ({t_end:.3f} s) not compared"
+        )
+    if compared.size == 0:
+        raise LogFormatError(
+            f"{log.source}: no reference fix after the first one lies inside the encoder log"
+            f" (fixes: {len(log.fixes)}, encoder log ends at {t_end:.3f} s); verify needs a fix"
+            " at the start and at least one later fix"
+        )
+    track_every = None
+    if track_points is not None:
+        if track_points < 1:
+            raise ValueError("track_points must be at least 1")
+        track_every = max(1, math.ceil(len(log.encoders) / track_points))
+    result = replay(log, params, method, at_times=fix_t[compared], track_every=track_every)
+
+    odo = np.array(result.at.pose)
+    odo[:, 2] = wrap_angle(odo[:, 2])
+    ref = log.fixes.pose[compared]
+    cov_odo = result.at.cov
+    cov_fix = log.fixes.cov[compared]
+    innovation = ref - odo
+    innovation[:, 2] = wrap_angle(innovation[:, 2])
+    s = cov_odo + cov_fix
+    d2 = mahalanobis_squared(innovation[:, :2], s[:, :2, :2])
+    d2_pose = mahalanobis_squared(innovation, s)
+    series = FixSeries(
+        t_s=_readonly(fix_t[compared]),
+        odometry=_readonly(odo),
+        reference=_readonly(ref),
+        cov_odo=_readonly(cov_odo),
+        cov_fix=_readonly(cov_fix),
+        innovation=_readonly(innovation),
+        d2=_readonly(d2),
+        d2_pose=_readonly(d2_pose),
+    )
+    if result.track is not None:
+        track_t, track_pose, track_cov = result.track_t_s, result.track.pose, result.track.cov
+    else:
+        track_t, track_pose, track_cov = np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3, 3))
+    return RunCheck(
+        source=log.source,
+        method=method,
+        confidence=confidence,
+        start=result.start,
+        fixes=series,
+        track_t_s=_readonly(track_t),
+        track_pose=_readonly(track_pose),
+        track_cov=_readonly(track_cov),
+        notes=tuple(notes),
+        index=index,
+    )
+
+
+@dataclass(frozen=True)
+class SetStatistics:
+    """Statistics of the endpoint tests over a set of runs.
+
+    Attributes:
+        runs: n, the number of runs.
+        inside: n - m, endpoints inside their x-y ellipse.
+        confidence: p.
+        alpha: significance level of the binomial test and of the ANEES bounds.
+        strict: whether any endpoint outside fails the set.
+        threshold: chi2_2(p), the d2 limit of the ellipse.
+        inside_rate: (n - m) / n.
+        inside_rate_interval: Clopper-Pearson interval of the inside probability at 1 - alpha.
+        p_value: P(X >= m) for X ~ Binomial(n, 1 - p): H0 "at most 1 - p outside".
+        anees: mean endpoint d2 (2 when the declared uncertainty is right).
+        anees_bounds: (lower, upper) two-sided bounds at alpha: chi2_{2n}(alpha/2) / n,
+            chi2_{2n}(1 - alpha/2) / n.
+        consistency: where ANEES lies relative to its bounds.
+        verdict: PASS or FAIL.
+        reasons: one line per reason for a FAIL (empty on PASS).
+    """
+
+    runs: int
+    inside: int
+    confidence: float
+    alpha: float
+    strict: bool
+    threshold: float
+    inside_rate: float
+    inside_rate_interval: tuple[float, float]
+    p_value: float
+    anees: float
+    anees_bounds: tuple[float, float]
+    consistency: Consistency
+    verdict: Verdict
+    reasons: tuple[str, ...]
+
+    @property
+    def outside(self) -> int:
+        """m, endpoints outside their ellipse."""
+        return self.runs - self.inside
+
+    @property
+    def anees_dof(self) -> int:
+        """Degrees of freedom of one run's NEES (the x-y test)."""
+        return DOF_XY
+
+
+def set_statistics(
+    d2: npt.ArrayLike,
+    *,
+    confidence: float = 0.95,
+    alpha: float = 0.05,
+    strict: bool = False,
+) -> SetStatistics:
+    """Binomial verdict and ANEES over the endpoint x-y d2 of n runs (DESIGN §5).
+
+    The set fails when the one-sided binomial test rejects "P(outside) <= 1 - p"
+    at ``alpha`` (p-value P(X >= m | n, 1 - p) below alpha), or with ``strict``
+    when any endpoint is outside. A single run passes if and only if it is inside.
+    ANEES is a finding, not part of the verdict.
+
+    Args:
+        d2: (n,) endpoint x-y squared Mahalanobis distances, n >= 1 (inf allowed).
+        confidence: p of the ellipses, in (0, 1).
+        alpha: significance level, in (0, 1).
+        strict: fail on any endpoint outside.
+
+    Raises:
+        ValueError: no runs, a NaN d2, or a probability outside (0, 1).
+    """
+    _check_probability("confidence", confidence)
+    _check_probability("alpha", alpha)
+    values = np.asarray(d2, dtype=np.float64).reshape(-1)
+    n = int(values.shape[0])
+    if n == 0:
+        raise ValueError("set statistics need at least one run")
+    if np.any(np.isnan(values)):
+        raise ValueError("d2 holds NaN")
+    threshold = chi2_quantile(confidence, DOF_XY)
+    inside = int(np.count_nonzero(values <= threshold))
+    outside = n - inside
+    p_out = 1.0 - confidence
+    # P(X >= m) for X ~ Binomial(n, 1 - p); sf(m - 1) = P(X > m - 1).
+    p_value = float(stats.binom.sf(outside - 1, n, p_out))
+    ci = stats.binomtest(inside, n, confidence).proportion_ci(1.0 - alpha, method="exact")
+    anees = float(np.mean(values))
+    dof = DOF_XY * n
+    lower = float(stats.chi2.ppf(alpha / 2.0, dof)) / n
+    upper = float(stats.chi2.ppf(1.0 - alpha / 2.0, dof)) / n
+    if anees > upper:
+        consistency = Consistency.OVERCONFIDENT
+    elif anees < lower:
+        consistency = Consistency.CONSERVATIVE
+    else:
+        consistency = Consistency.CONSISTENT
+
+    reasons = []
+    pct = f"{100 * confidence:g} %"
+    if n == 1:
+        if outside:
+            reasons.append(f"the endpoint is outside its {pct} ellipse (d2 {values[0]:.3g})")
+    else:
+        if p_value < alpha:
+            reasons.append(
+                f"{outside} of {n} endpoints outside their {pct} ellipses: more than"
+                f" {100 * p_out:g} % outside (binomial p = {p_value:.3g} < alpha = {alpha:g})"
+            )
+        if strict and outside:
+            reasons.append(f"--strict: {outside} of {n} endpoints outside their {pct} ellipses")
+    return SetStatistics(
+        runs=n,
+        inside=inside,
+        confidence=confidence,
+        alpha=alpha,
+        strict=strict,
+        threshold=threshold,
+        inside_rate=inside / n,
+        inside_rate_interval=(float(ci.low), float(ci.high)),
+        p_value=p_value,
+        anees=anees,
+        anees_bounds=(lower, upper),
+        consistency=consistency,
+        verdict=Verdict.FAIL if reasons else Verdict.PASS,
+        reasons=tuple(reasons),
+    )
+
+
+@dataclass(frozen=True)
+class VerifyResult:
+    """Verification of a set of logs.
+
+    Attributes:
+        runs: the runs that could be checked, in input order.
+        failures: the logs that could not, in input order.
+        method: the propagation method.
+        confidence: p of the tests.
+        statistics: the set statistics over ``runs``, None when there are none.
+    """
+
+    runs: tuple[RunCheck, ...]
+    failures: tuple[LogFailure, ...]
+    method: Method
+    confidence: float
+    statistics: SetStatistics | None
+
+    @property
+    def verdict(self) -> Verdict:
+        """The set's verdict; FAIL when no log could be checked."""
+        return Verdict.FAIL if self.statistics is None else self.statistics.verdict
+
+    @property
+    def d2(self) -> FloatArray:
+        """(n,) endpoint x-y d2 of the runs."""
+        return np.array([r.d2 for r in self.runs], dtype=np.float64)
+
+
+def summarize(
+    runs: Sequence[RunCheck],
+    failures: Sequence[LogFailure] = (),
+    *,
+    method: Method = Method.EXACT,
+    confidence: float = 0.95,
+    alpha: float = 0.05,
+    strict: bool = False,
+) -> VerifyResult:
+    """Gather checked runs and failed logs into a result with its set statistics.
+
+    Runs and failures are ordered by their ``index`` (input order).
+
+    Raises:
+        ValueError: a run was tested at another confidence or with another method.
+    """
+    for run in runs:
+        if run.confidence != confidence or run.method is not method:
+            raise ValueError(
+                f"{run.source}: checked with {run.method.value} at {run.confidence},"
+                f" expected {method.value} at {confidence}"
+            )
+    ordered = tuple(sorted(runs, key=lambda r: r.index))
+    statistics = (
+        set_statistics([r.d2 for r in ordered], confidence=confidence, alpha=alpha, strict=strict)
+        if ordered
+        else None
+    )
+    return VerifyResult(
+        runs=ordered,
+        failures=tuple(sorted(failures, key=lambda f: f.index)),
+        method=method,
+        confidence=confidence,
+        statistics=statistics,
+    )
+
+
+def verify_logs(
+    logs: Iterable[Log],
+    params: RobotParams,
+    method: Method = Method.EXACT,
+    *,
+    confidence: float = 0.95,
+    alpha: float = 0.05,
+    strict: bool = False,
+    track_points: int | None = None,
+) -> VerifyResult:
+    """Check every log in turn and summarize (in-process; the CLI adds parallel reading).
+
+    Raises:
+        LogFormatError: a log cannot be verified (see :func:`check_run`).
+    """
+    runs = [
+        check_run(log, params, method, confidence=confidence, track_points=track_points, index=i)
+        for i, log in enumerate(logs)
+    ]
+    return summarize(runs, method=method, confidence=confidence, alpha=alpha, strict=strict)

@@ -1,0 +1,320 @@
+"""``odocov verify`` through click's CliRunner, on sets written by ``odocov simulate``.
+
+Exit codes (0 pass, 1 fail, 2 bad input), the JSON of DESIGN §8, JUnit parsed back,
+Markdown, the --out report, directory search, parallel runs and bad logs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from click.testing import CliRunner, Result
+
+from odocov.cli.main import cli
+from odocov.cli.verify import find_logs, is_log_dir
+from odocov.params import ModelForm, ModelUncertainty, RobotParams, params_to_toml
+from odocov.verify import LogFailure
+
+PARAMS = RobotParams(
+    counts_per_revolution=4000,
+    right_wheel_radius_m=0.0898,
+    left_wheel_radius_m=0.0898,
+    wheelbase_m=0.7543,
+    sigma_right_wheel_radius_m=0.0002,
+    sigma_left_wheel_radius_m=0.0002,
+    sigma_wheelbase_m=0.0005,
+    model=ModelUncertainty(form=ModelForm.INCREMENT, xy=1e-6, heading=1e-6),
+)
+RUNS = 12
+
+
+def scaled_toml(factor: float) -> str:
+    model = dataclasses.replace(
+        PARAMS.model, xy=PARAMS.model.xy * factor**2, heading=PARAMS.model.heading * factor**2
+    )
+    declared = PARAMS.with_uncertainty(sigma=PARAMS.sigma * factor, model=model)
+    return params_to_toml(declared, header=f"declared uncertainty x {factor}")
+
+
+def run(*args: str | Path | int) -> Result:
+    return CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A simulated set of RUNS CSV logs and params files declaring x1, x0.2 and x5 the truth."""
+    root = tmp_path_factory.mktemp("verify_cli")
+    paths = {}
+    for name, factor in (("true", 1.0), ("small", 0.2), ("large", 5.0)):
+        paths[name] = root / f"{name}.toml"
+        paths[name].write_text(scaled_toml(factor), encoding="utf-8")
+    logs = root / "logs"
+    result = run(
+        "simulate", logs, "--params", paths["true"], "--path", "straight:1,spin:90,straight:1",
+        "--runs", RUNS, "--seed", 7, "--rate", 10, "--fix-every", 3,
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    paths["logs"] = logs
+    return paths
+
+
+def verify_json(tmp_path: Path, *args: str | Path | int, code: int | None = None) -> dict[str, Any]:
+    out = tmp_path / "v.json"
+    result = run("verify", *args, "--json", out, "--jobs", 1)
+    if code is not None:
+        assert result.exit_code == code, result.output + result.stderr
+    document: dict[str, Any] = json.loads(out.read_text(encoding="utf-8"))
+    return document
+
+
+def test_declared_model_passes(data: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "v.json"
+    result = run("verify", data["logs"], "--params", data["true"], "--json", out, "--jobs", 1)
+    assert result.exit_code == 0, result.output
+    assert result.stderr == ""  # no progress bar when stderr is not a terminal
+    assert "verdict  PASS" in result.output
+    doc = json.loads(out.read_text(encoding="utf-8"))
+    assert doc["confidence"] == 0.95
+    assert doc["verdict"] == "pass"
+    assert [e["log"] for e in doc["logs"]] == [
+        str(data["logs"] / f"run_{i:03d}") for i in range(RUNS)
+    ]
+    for entry in doc["logs"]:
+        end = entry["endpoint"]
+        assert {"odometry", "reference", "cov", "d2", "inside"} <= set(end)
+        assert np.asarray(end["cov"]).shape == (3, 3)
+        assert end["inside"] == (end["d2"] <= 5.991464547107979)
+        assert entry["fixes"]["count"] >= 2  # --fix-every 3: intermediate fixes tested too
+    inside = sum(e["endpoint"]["inside"] for e in doc["logs"])
+    assert doc["inside_rate"] == pytest.approx(inside / RUNS)
+    assert doc["method"] == "exact"
+    assert doc["errors"] == []
+    assert 0.0 <= doc["binomial"]["p_value"] <= 1.0
+    assert doc["anees"]["lower"] < doc["anees"]["upper"]
+
+
+def test_uncertainty_declared_too_small_fails(data: dict[str, Path], tmp_path: Path) -> None:
+    doc = verify_json(tmp_path, data["logs"], "--params", data["small"], code=1)
+    assert doc["verdict"] == "fail"
+    assert doc["anees"]["consistency"] == "overconfident"
+    assert doc["reasons"]
+
+
+def test_uncertainty_declared_too_large_is_conservative(
+    data: dict[str, Path], tmp_path: Path
+) -> None:
+    doc = verify_json(tmp_path, data["logs"], "--params", data["large"], code=0)
+    assert doc["inside_rate"] == 1.0
+    assert doc["anees"]["consistency"] == "conservative"
+
+
+def test_single_run_passes_iff_inside(data: dict[str, Path], tmp_path: Path) -> None:
+    for name in ("true", "small"):
+        log = data["logs"] / "run_000"
+        out = tmp_path / f"{name}.json"
+        result = run("verify", log, "--params", data[name], "--json", out)
+        doc = json.loads(out.read_text(encoding="utf-8"))
+        inside = doc["logs"][0]["endpoint"]["inside"]
+        assert result.exit_code == (0 if inside else 1)
+        assert doc["verdict"] == ("pass" if inside else "fail")
+    assert not inside  # five times too small an uncertainty: outside
+
+
+def test_strict_and_confidence(data: dict[str, Path], tmp_path: Path) -> None:
+    # At 50 % about half the endpoints are outside, which the binomial test accepts;
+    # --strict fails on any of them.
+    doc = verify_json(tmp_path, data["logs"], "--params", data["true"], "--confidence", "0.5")
+    assert doc["confidence"] == 0.5
+    outside = doc["outside"]
+    assert 0 < outside < RUNS
+    assert doc["verdict"] == "pass"
+    doc = verify_json(
+        tmp_path, data["logs"], "--params", data["true"], "--confidence", "0.5", "--strict",
+        "--force", code=1,
+    )  # fmt: skip
+    assert doc["verdict"] == "fail"
+    assert doc["strict"] is True
+
+
+# Python 3.12+ warns that fork() in a process with threads (numpy's) may deadlock; the
+# default start method is kept because spawning workers costs seconds each.
+@pytest.mark.filterwarnings("ignore:.*fork.*:DeprecationWarning")
+def test_parallel_gives_the_same_results_in_input_order(
+    data: dict[str, Path], tmp_path: Path
+) -> None:
+    serial = tmp_path / "serial.json"
+    parallel = tmp_path / "parallel.json"
+    result = run("verify", data["logs"], "--params", data["true"], "--json", serial, "-j", 1)
+    assert result.exit_code == 0, result.output
+    result = run("verify", data["logs"], "--params", data["true"], "--json", parallel, "-j", 2)
+    assert result.exit_code == 0, result.output
+    assert json.loads(serial.read_text()) == json.loads(parallel.read_text())
+
+
+def test_a_bad_log_is_reported_without_losing_the_others(
+    data: dict[str, Path], tmp_path: Path
+) -> None:
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "encoders.csv").write_text("t,left,right\n0,0,0\nzero,1,1\n", encoding="utf-8")
+    missing = tmp_path / "nowhere"
+    good = [data["logs"] / "run_000", data["logs"] / "run_001"]
+    out = tmp_path / "v.json"
+    junit = tmp_path / "junit.xml"
+    result = run(
+        "verify", good[0], bad, missing, good[1], "--params", data["true"], "--json", out,
+        "--junit", junit,
+    )  # fmt: skip
+    assert result.exit_code == 2
+    errors = result.stderr.strip().splitlines()
+    assert len(errors) == 2
+    assert errors[0].startswith("odocov: error: ") and "encoders.csv" in errors[0]
+    assert "line 3" in errors[0]
+    assert str(missing) in errors[1]
+    assert "Traceback" not in result.output + result.stderr
+    doc = json.loads(out.read_text(encoding="utf-8"))
+    assert [e["log"] for e in doc["logs"]] == [str(g) for g in good]
+    assert [(e["log"], e["index"]) for e in doc["errors"]] == [(str(bad), 1), (str(missing), 2)]
+    cases = ET.parse(junit).getroot().find("testsuite").findall("testcase")
+    assert [c.get("name") for c in cases[:4]] == [str(p) for p in (good[0], bad, missing, good[1])]
+    assert cases[1].find("error") is not None and cases[2].find("error") is not None
+
+
+def test_log_without_fixes_is_bad_input(tmp_path: Path, data: dict[str, Path]) -> None:
+    log = tmp_path / "nofix"
+    log.mkdir()
+    (log / "encoders.csv").write_text("t,left,right\n0,0,0\n1,10,10\n", encoding="utf-8")
+    result = run("verify", log, "--params", data["true"])
+    assert result.exit_code == 2
+    assert "no reference fixes" in result.stderr
+
+
+def test_outputs_junit_markdown_and_report(data: dict[str, Path], tmp_path: Path) -> None:
+    from matplotlib import image
+
+    junit, markdown, report = tmp_path / "j.xml", tmp_path / "s.md", tmp_path / "report"
+    result = run(
+        "verify", data["logs"], "--params", data["small"], "--junit", junit, "--markdown",
+        markdown, "--out", report, "--jobs", 1,
+    )  # fmt: skip
+    assert result.exit_code == 1, result.output
+
+    suite = ET.parse(junit).getroot().find("testsuite")
+    cases = suite.findall("testcase")
+    assert len(cases) == RUNS + 1
+    failures = [c for c in cases if c.find("failure") is not None]
+    assert int(suite.get("failures")) == len(failures) > 0
+    assert "d2 = " in failures[0].find("failure").get("message")
+
+    text = markdown.read_text(encoding="utf-8")
+    assert text.startswith("## odocov verify: ❌ FAIL")
+    assert "| runs | 12 |" in text
+
+    for name in ("report.html", "report.json", "path.png", "endpoints.png", "d2.png"):
+        assert (report / name).stat().st_size > 0, name
+    for name in ("path.png", "endpoints.png", "d2.png"):
+        assert (report / name).stat().st_size > 10_000
+        pixels = image.imread(report / name)
+        assert pixels.ndim == 3 and float(np.std(pixels[..., :3])) > 0.02
+    page = (report / "report.html").read_text(encoding="utf-8")
+    assert page.count("data:image/png;base64,") == 3
+    assert json.loads((report / "report.json").read_text())["verdict"] == "fail"
+
+
+def test_refuses_to_overwrite_outputs(data: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "v.json"
+    out.write_text("keep me", encoding="utf-8")
+    result = run("verify", data["logs"] / "run_000", "--params", data["true"], "--json", out)
+    assert result.exit_code == 2
+    assert "exists already" in result.stderr
+    assert out.read_text(encoding="utf-8") == "keep me"
+    result = run(
+        "verify", data["logs"] / "run_000", "--params", data["true"], "--json", out, "--force"
+    )
+    assert result.exit_code in (0, 1)
+    assert json.loads(out.read_text(encoding="utf-8"))["logs"]
+
+
+def test_usage_errors_exit_2(data: dict[str, Path], tmp_path: Path) -> None:
+    assert run("verify", "--params", data["true"]).exit_code == 2  # no LOG
+    result = run("verify", data["logs"], "--params", tmp_path / "none.toml")
+    assert result.exit_code == 2 and "params file not found" in result.stderr
+    result = run("verify", data["logs"], "--params", data["true"], "--confidence", "1.5")
+    assert result.exit_code == 2
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    result = run("verify", empty, "--params", data["true"])
+    assert result.exit_code == 2 and "no logs found" in result.stderr
+
+
+# --- finding logs ----------------------------------------------------------------------
+
+
+def touch(path: Path, text: str = "") -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+
+
+def test_find_logs_searches_directories(tmp_path: Path) -> None:
+    root = tmp_path / "logs"
+    touch(root / "z" / "encoders.csv")
+    touch(root / "a" / "sub" / "encoders.csv")
+    touch(root / "a" / "sub" / "inner" / "encoders.csv")  # inside a log: not a log of its own
+    touch(root / "m" / "one.mcap")
+    touch(root / "m" / "two.bag")
+    touch(root / "m" / "notes.txt")
+    touch(root / "bag2" / "metadata.yaml")
+    touch(root / "bag2" / "bag2_0.mcap")  # a ROS 2 bag directory: one log
+    touch(root / "sqlite" / "run_0.db3")
+    touch(root / ".hidden" / "encoders.csv")
+    single = root / "z"
+    found = find_logs([root, single, tmp_path / "absent"])
+    paths = [p for p in found if isinstance(p, Path)]
+    assert paths == [
+        root / "a" / "sub",
+        root / "bag2",
+        root / "m" / "one.mcap",
+        root / "m" / "two.bag",
+        root / "sqlite",
+        root / "z",
+    ]  # z named again is kept once
+    bad = [f for f in found if isinstance(f, LogFailure)]
+    assert len(bad) == 1 and bad[0].index == len(found) - 1
+    assert is_log_dir(single) and not is_log_dir(root)
+    assert find_logs([single]) == [single]
+
+
+def test_progress_bar_only_on_a_terminal(
+    data: dict[str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import io
+
+    import click
+
+    from odocov.cli import verify as verify_cli
+    from odocov.io import ReadOptions
+    from odocov.propagation import Method
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    screen = Terminal()
+    monkeypatch.setattr(click, "get_text_stream", lambda name: screen)
+    tasks = [
+        verify_cli.Task(
+            path=data["logs"] / f"run_{i:03d}", index=i, params=PARAMS,
+            method=Method.EXACT, confidence=0.95,
+            options=ReadOptions(), track_points=None, debug=False,
+        )
+        for i in range(3)
+    ]  # fmt: skip
+    results = verify_cli.run_tasks(tasks, jobs=1)
+    assert [r.index for r in results] == [0, 1, 2]
+    assert "verifying" in screen.getvalue()

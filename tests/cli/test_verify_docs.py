@@ -1,0 +1,92 @@
+"""The "use it in CI" jobs of docs/verify.md: valid YAML, and their command runs as written."""
+
+from __future__ import annotations
+
+import re
+import shlex
+from pathlib import Path
+from typing import Any
+
+import pytest
+from click.testing import CliRunner
+
+from odocov.cli.main import cli
+
+DOC = Path(__file__).resolve().parents[2] / "docs" / "verify.md"
+
+
+def yaml_blocks() -> list[Any]:
+    yaml = pytest.importorskip("yaml")
+    text = DOC.read_text(encoding="utf-8")
+    return [yaml.safe_load(block) for block in re.findall(r"```yaml\n(.*?)```", text, re.S)]
+
+
+def verify_command(script: str) -> list[str]:
+    """The arguments of ``odocov verify`` in a shell script, continuation lines joined."""
+    joined = script.replace("\\\n", " ")
+    line = next(line for line in joined.splitlines() if line.strip().startswith("odocov verify"))
+    return shlex.split(line.split("#")[0])[2:]
+
+
+def test_github_workflow_is_complete() -> None:
+    workflow = next(b for b in yaml_blocks() if isinstance(b, dict) and "jobs" in b)
+    steps = workflow["jobs"]["verify"]["steps"]
+    uses = [s.get("uses", "") for s in steps]
+    assert any(u.startswith("actions/checkout") for u in uses)
+    assert any(u.startswith("actions/setup-python") for u in uses)
+    assert any("junit" in u for u in uses)
+    runs = "\n".join(s.get("run", "") for s in steps)
+    assert "pip install odocov" in runs
+    assert "GITHUB_STEP_SUMMARY" in runs
+    assert "exit $status" in runs  # the job gates on odocov's exit code
+    args = verify_command(runs)
+    assert "--junit" in args and "--markdown" in args
+
+
+@pytest.fixture
+def ci_repo(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A repository as the CI section assumes it: robot.toml and a folder logs/."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "robot.toml").write_text(
+        """\
+[kinematics]
+counts_per_revolution = 4000
+right_wheel_radius = 0.0898
+left_wheel_radius = 0.0898
+wheelbase = 0.7543
+[uncertainty]
+right_wheel_radius = 0.0002
+left_wheel_radius = 0.0002
+wheelbase = 0.0005
+[uncertainty.model]
+form = "increment"
+xy = 1e-6
+heading = 1e-6
+""",
+        encoding="utf-8",
+    )
+    result = CliRunner().invoke(
+        cli,
+        ["simulate", "logs", "--params", "robot.toml", "--path", "fb:1", "--runs", "3",
+         "--seed", "1", "--rate", "10"],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    return tmp_path
+
+
+def raw_yaml_blocks() -> list[str]:
+    return re.findall(r"```yaml\n(.*?)```", DOC.read_text(encoding="utf-8"), re.S)
+
+
+@pytest.mark.parametrize("which", ["github", "gitlab"])
+def test_ci_command_runs_as_written(ci_repo: Path, which: str) -> None:
+    # Taken from the text (no YAML parser needed), list markers of GitLab's script removed.
+    blocks = raw_yaml_blocks()
+    block = next(b for b in blocks if ("jobs:" in b) == (which == "github"))
+    script = re.sub(r"^\s*- (?=odocov )", "", block, flags=re.M)
+    args = verify_command(script)
+    result = CliRunner().invoke(cli, ["verify", *args, "--jobs", "1"])
+    assert result.exit_code == 0, result.output + result.stderr
+    assert (ci_repo / "odocov-junit.xml").is_file()
+    assert (ci_repo / "odocov-summary.md").read_text(encoding="utf-8").startswith("## odocov")
+    assert (ci_repo / "odocov-report" / "report.html").is_file()

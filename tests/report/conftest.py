@@ -1,0 +1,75 @@
+"""Verification results of simulated sets, shared by the report tests."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from odocov.params import ModelForm, ModelUncertainty, RobotParams
+from odocov.simulate import parse_path, simulate_run
+from odocov.verify import LogFailure, VerifyResult, check_run, summarize
+
+PARAMS = RobotParams(
+    counts_per_revolution=4000,
+    right_wheel_radius_m=0.0898,
+    left_wheel_radius_m=0.0898,
+    wheelbase_m=0.7543,
+    sigma_right_wheel_radius_m=0.0002,
+    sigma_left_wheel_radius_m=0.0002,
+    sigma_wheelbase_m=0.0005,
+    model=ModelUncertainty(form=ModelForm.INCREMENT, xy=1e-6, heading=1e-6),
+)
+
+
+def make_result(
+    runs: int,
+    *,
+    factor: float = 1.0,
+    seed: int = 0,
+    path: str = "straight:1,spin:90,straight:1",
+    failures: tuple[LogFailure, ...] = (),
+    fix_interval_s: float | None = None,
+) -> VerifyResult:
+    """``runs`` simulated runs checked with the declared uncertainty times ``factor``."""
+    model = dataclasses.replace(
+        PARAMS.model, xy=PARAMS.model.xy * factor**2, heading=PARAMS.model.heading * factor**2
+    )
+    declared = PARAMS.with_uncertainty(sigma=PARAMS.sigma * factor, model=model)
+    rng = np.random.default_rng(seed)
+    segments = parse_path(path)
+    checked = []
+    for i in range(runs):
+        log = simulate_run(segments, PARAMS, rng, rate_hz=10, fix_interval_s=fix_interval_s).log
+        log = dataclasses.replace(log, source=f"logs/run_{i:03d}")
+        checked.append(check_run(log, declared, track_points=100, index=i))
+    return summarize(checked, failures)
+
+
+@pytest.fixture(scope="session")
+def single_result() -> VerifyResult:
+    return make_result(1, seed=3)
+
+
+@pytest.fixture(scope="session")
+def passing_result() -> VerifyResult:
+    """40 runs with the declared model (a few outside, as expected), one unreadable log."""
+    return make_result(
+        40,
+        seed=4,
+        fix_interval_s=2.0,
+        failures=(LogFailure("logs/broken|run", "logs/broken|run: encoders.csv: line 3 bad", 40),),
+    )
+
+
+@pytest.fixture(scope="session")
+def failing_result() -> VerifyResult:
+    """30 runs checked with uncertainty declared five times too small."""
+    return make_result(30, factor=0.2, seed=5)
+
+
+@pytest.fixture(scope="session")
+def large_result() -> VerifyResult:
+    """1000 runs: plots must stay readable."""
+    return make_result(1000, seed=6, path="straight:1")

@@ -1,0 +1,86 @@
+"""JUnit XML: parsed back, counted, and checked against the verdict it must agree with."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+from odocov.report.junit import junit_xml
+from odocov.verify import Verdict, VerifyResult
+
+
+def parse(result: VerifyResult) -> ET.Element:
+    text = junit_xml(result, {"params": "robot.toml"})
+    assert text.startswith("<?xml")
+    root = ET.fromstring(text)
+    assert root.tag == "testsuites"
+    suites = root.findall("testsuite")
+    assert len(suites) == 1
+    return suites[0]
+
+
+def check_counts(suite: ET.Element) -> None:
+    cases = suite.findall("testcase")
+    assert int(suite.get("tests", "-1")) == len(cases)
+    assert int(suite.get("failures", "-1")) == sum(c.find("failure") is not None for c in cases)
+    assert int(suite.get("errors", "-1")) == sum(c.find("error") is not None for c in cases)
+    for case in cases:
+        assert case.get("classname") == "odocov.verify"
+        assert case.get("name")
+
+
+def test_passing_set(passing_result: VerifyResult) -> None:
+    suite = parse(passing_result)
+    check_counts(suite)
+    cases = suite.findall("testcase")
+    # 40 runs, the unreadable log at its input position, then the set statistics.
+    assert len(cases) == 42
+    names = [c.get("name") for c in cases]
+    assert names[:40] == [f"logs/run_{i:03d}" for i in range(40)]
+    assert names[40] == "logs/broken|run"
+    assert cases[40].find("error") is not None
+    assert "line 3" in cases[40].find("error").get("message", "")
+    assert names[41] == "statistics over 40 runs"
+    # The set passes, so runs outside are not failures, but say they were outside.
+    assert suite.get("failures") == "0"
+    outside = [r for r in passing_result.runs if not r.inside]
+    assert outside, "the fixture should have a few runs outside"
+    for run in outside:
+        out = cases[run.index].find("system-out")
+        assert out is not None and "outside" in (out.text or "")
+        assert "d2 = " in (out.text or "")
+    props = {p.get("name"): p.get("value") for p in suite.find("properties")}
+    assert props["verdict"] == "pass"
+    assert props["params"] == "robot.toml"
+    assert int(props["runs"]) == 40
+
+
+def test_failing_set_marks_runs_outside_as_failures(failing_result: VerifyResult) -> None:
+    assert failing_result.verdict is Verdict.FAIL
+    suite = parse(failing_result)
+    check_counts(suite)
+    cases = suite.findall("testcase")
+    outside = sum(not r.inside for r in failing_result.runs)
+    assert int(suite.get("failures", "0")) == outside + 1  # plus the statistics case
+    for run, case in zip(failing_result.runs, cases, strict=False):
+        failure = case.find("failure")
+        props = {p.get("name"): p.get("value") for p in case.find("properties")}
+        assert float(props["d2"]) == run.d2
+        if run.inside:
+            assert failure is None
+        else:
+            message = failure.get("message", "")
+            assert message.startswith("outside: d2 = ")
+            assert "ellipse" in message and " mm x " in message
+    set_case = cases[-1]
+    assert set_case.find("failure") is not None
+    assert "binomial" in set_case.find("failure").get("message", "")
+
+
+def test_single_run(single_result: VerifyResult) -> None:
+    suite = parse(single_result)
+    check_counts(suite)
+    cases = suite.findall("testcase")
+    assert len(cases) == 1  # no statistics case for one run
+    run = single_result.runs[0]
+    text = cases[0].find("system-out" if run.inside else "failure")
+    assert text is not None

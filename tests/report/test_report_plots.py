@@ -1,0 +1,61 @@
+"""Figures: real PNG files, not blank, for one run, a failing set and a thousand runs."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from odocov.report import plots
+from odocov.verify import VerifyResult
+
+FIGURES = {"path": plots.path_png, "endpoints": plots.endpoints_png, "d2": plots.d2_png}
+
+
+def check_png(data: bytes, path: Path) -> None:
+    from matplotlib import image
+
+    path.write_bytes(data)
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    assert path.stat().st_size > 10_000
+    pixels = image.imread(path)
+    height, width = pixels.shape[:2]
+    assert width >= 600 and height >= 400
+    rgb = pixels[..., :3]
+    assert float(np.std(rgb)) > 0.02  # not a constant image
+    # Drawn on, but mostly background: something other than a solid block.
+    assert 0.02 < float(np.mean(np.any(rgb < 0.9, axis=-1))) < 0.6
+
+
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_single_run(single_result: VerifyResult, tmp_path: Path, name: str) -> None:
+    check_png(FIGURES[name](single_result.runs), tmp_path / f"{name}.png")
+
+
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_thousand_runs(large_result: VerifyResult, tmp_path: Path, name: str) -> None:
+    check_png(FIGURES[name](large_result.runs), tmp_path / f"{name}.png")
+
+
+def test_failing_set_with_points_far_outside(failing_result: VerifyResult, tmp_path: Path) -> None:
+    for name, render in FIGURES.items():
+        check_png(render(failing_result.runs), tmp_path / f"{name}.png")
+
+
+def test_no_runs_is_an_error() -> None:
+    for render in FIGURES.values():
+        with pytest.raises(ValueError):
+            render([])
+
+
+def test_matplotlib_is_imported_lazily_and_pyplot_never() -> None:
+    code = (
+        "import sys; import odocov.report.plots as p; import odocov.cli.main;"
+        " assert 'matplotlib' not in sys.modules, 'imported eagerly';"
+        " from odocov.report.plots import _figure, _png; _png(_figure(2, 2), 50);"
+        " assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)

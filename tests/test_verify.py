@@ -1,0 +1,407 @@
+"""odocov.verify: the compatibility test of DESIGN §5 and the statistics over sets of runs.
+
+Known answers first (hand-computed d2, interpolation at fix times, heading wrap),
+then the set statistics against closed forms, then statistics on simulated runs
+whose truth follows the declared model, with tolerances from the sample size.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import numpy.typing as npt
+import pytest
+from scipy import stats
+
+from odocov.errors import LogFormatError
+from odocov.log import EncoderSamples, Fixes, Log
+from odocov.params import ModelForm, ModelUncertainty, RobotParams
+from odocov.propagation import Method, propagate
+from odocov.simulate import parse_path, simulate_run
+from odocov.verify import (
+    Consistency,
+    LogFailure,
+    RunCheck,
+    Verdict,
+    check_run,
+    mahalanobis_squared,
+    set_statistics,
+    summarize,
+    verify_logs,
+)
+
+FloatArray = npt.NDArray[np.float64]
+
+CHI2_2_95 = 5.991464547107979
+
+
+@pytest.fixture
+def params() -> RobotParams:
+    """The seed's vehicle (Table I) with a small distance-proportional model term."""
+    return RobotParams(
+        counts_per_revolution=4000,
+        right_wheel_radius_m=0.0898,
+        left_wheel_radius_m=0.0898,
+        wheelbase_m=0.7543,
+        sigma_right_wheel_radius_m=0.0002,
+        sigma_left_wheel_radius_m=0.0002,
+        sigma_wheelbase_m=0.0005,
+        model=ModelUncertainty(form=ModelForm.INCREMENT, xy=1e-6, heading=1e-6),
+    )
+
+
+def scaled(params: RobotParams, factor: float) -> RobotParams:
+    """Declared uncertainty with every standard uncertainty multiplied by ``factor``."""
+    model = dataclasses.replace(
+        params.model,
+        xy=params.model.xy * factor**2,
+        heading=params.model.heading * factor**2,
+    )
+    return params.with_uncertainty(sigma=params.sigma * factor, model=model)
+
+
+def fixes(t: list[float], poses: list[list[float]], sigma: float | None = None) -> Fixes:
+    n = len(t)
+    cov = np.zeros((n, 3, 3)) if sigma is None else np.broadcast_to(np.eye(3) * sigma**2, (n, 3, 3))
+    return Fixes(np.array(t), np.array(poses), cov, np.full(n, sigma is not None))
+
+
+def straight_log(params: RobotParams, fix_list: Fixes, seconds: float = 10.0) -> Log:
+    """1 m/s straight along x, sampled at 1 Hz: counts grow linearly in time."""
+    per_m = params.counts_per_revolution / (2 * math.pi * params.right_wheel_radius_m)
+    t = np.arange(0.0, seconds + 0.5, 1.0)
+    counts = t * per_m  # 1 m/s
+    return Log("straight", EncoderSamples(t, counts, counts), fix_list)
+
+
+def simulated_set(
+    params: RobotParams,
+    declared: RobotParams,
+    runs: int,
+    seed: int,
+    path: str = "straight:1,spin:90,straight:1",
+    method: Method = Method.EXACT,
+    fix_interval_s: float | None = None,
+) -> list[RunCheck]:
+    """``runs`` simulated runs of the true ``params`` checked with ``declared``.
+
+    Paths are straights and spins on the spot: there the odometry's own integration
+    (heading before the step, seed eq. 1) is exact, so the truth follows the declared
+    model. On arcs the simulated vehicle moves on exact arcs within a step and the
+    odometry's integration error, which the model leaves out, shows at low rates.
+    """
+    rng = np.random.default_rng(seed)
+    segments = parse_path(path)
+    return [
+        check_run(
+            simulate_run(segments, params, rng, rate_hz=10.0, fix_interval_s=fix_interval_s).log,
+            declared,
+            method,
+            index=i,
+        )
+        for i in range(runs)
+    ]
+
+
+# --- d2 known answers ---------------------------------------------------------------
+
+
+def test_mahalanobis_known_values() -> None:
+    e = np.array([[1.0, 2.0], [3.0, 0.0]])
+    s = np.array([[[1.0, 0.0], [0.0, 4.0]], [[2.0, 1.0], [1.0, 2.0]]])
+    # [1, 2] diag(1, 4)^-1 [1, 2] = 1 + 1; [3, 0] [[2,1],[1,2]]^-1 [3, 0] = 9 * 2/3
+    np.testing.assert_allclose(mahalanobis_squared(e, s), [2.0, 6.0], rtol=1e-14)
+
+
+def test_mahalanobis_singular_covariance() -> None:
+    s = np.array([[[1.0, 0.0], [0.0, 0.0]]] * 3)
+    e = np.array([[2.0, 0.0], [0.0, 1e-3], [0.0, 0.0]])
+    d2 = mahalanobis_squared(e, s)
+    assert d2[0] == pytest.approx(4.0)  # no component along the zero-variance direction
+    assert d2[1] == math.inf
+    assert d2[2] == 0.0
+
+
+def test_d2_by_hand_when_the_robot_stands_still(params: RobotParams) -> None:
+    # No motion: C_odo = C_0 (the start fix's covariance), so S = C_0 + C_fix.
+    t = np.arange(0.0, 5.0)
+    enc = EncoderSamples(t, np.zeros(5), np.zeros(5))
+    c0 = np.diag([1e-6, 4e-6, 1e-6])
+    c1 = np.diag([3e-6, 4e-6, 3e-6])
+    fx = Fixes(
+        np.array([0.0, 4.0]),
+        np.array([[1.0, 2.0, 0.1], [1.002, 2.0004, 0.103]]),
+        np.stack([c0, c1]),
+        np.array([True, True]),
+    )
+    run = check_run(Log("still", enc, fx), params)
+    end = run.endpoint
+    e = np.array([0.002, 0.0004, 0.003])
+    np.testing.assert_allclose(end.innovation, e, atol=1e-12)
+    np.testing.assert_allclose(end.cov_odo, c0, atol=1e-18)
+    assert end.d2 == pytest.approx(0.002**2 / 4e-6 + 0.0004**2 / 8e-6, rel=1e-9)
+    assert end.d2_pose == pytest.approx(end.d2 + 0.003**2 / 4e-6, rel=1e-9)
+    assert end.inside is bool(end.d2 <= CHI2_2_95)
+    assert end.inside_pose is bool(end.d2_pose <= stats.chi2.ppf(0.95, 3))
+    assert run.start.t_s == 0.0
+    np.testing.assert_array_equal(run.start.cov, c0)
+
+
+def test_inside_is_the_chi2_quantile_at_the_confidence(params: RobotParams) -> None:
+    t = np.arange(0.0, 3.0)
+    enc = EncoderSamples(t, np.zeros(3), np.zeros(3))
+    # S_xy = diag(1e-6, 1e-6) + 0; choose |e|^2 / 1e-6 = 5.0: inside at 95 %, outside at 90 %.
+    fx = Fixes(
+        np.array([0.0, 2.0]),
+        np.array([[0.0, 0.0, 0.0], [math.sqrt(5.0) * 1e-3, 0.0, 0.0]]),
+        np.stack([np.eye(3) * 1e-6, np.zeros((3, 3))]),
+        np.array([True, False]),
+    )
+    log = Log("still", enc, fx)
+    assert check_run(log, params, confidence=0.95).inside
+    assert not check_run(log, params, confidence=0.90).inside
+    assert check_run(log, params).d2 == pytest.approx(5.0)
+
+
+# --- pose at fix times -----------------------------------------------------------------
+
+
+def test_pose_at_fix_times_between_samples_is_interpolated(params: RobotParams) -> None:
+    # Fixes at 2.5 s and 7.25 s fall between the 1 Hz samples; at 1 m/s along x the
+    # odometry there is 2.5 m and 7.25 m exactly (linear interpolation of counts).
+    fx = fixes([0.0, 2.5, 7.25], [[0, 0, 0], [2.5, 0, 0], [7.25, 0, 0]], sigma=1e-3)
+    run = check_run(straight_log(params, fx), params)
+    np.testing.assert_allclose(run.fixes.t_s, [2.5, 7.25])
+    np.testing.assert_allclose(run.fixes.odometry[:, 0], [2.5, 7.25], rtol=1e-12)
+    np.testing.assert_allclose(run.fixes.odometry[:, 1:], 0.0, atol=1e-12)
+
+    # The same as a log with encoder samples exactly at those times.
+    per_m = params.counts_per_revolution / (2 * math.pi * params.right_wheel_radius_m)
+    t = np.sort(np.concatenate((np.arange(0.0, 10.5, 1.0), [2.5, 7.25])))
+    dense = Log("dense", EncoderSamples(t, t * per_m, t * per_m), fx)
+    other = check_run(dense, params)
+    np.testing.assert_allclose(other.fixes.cov_odo, run.fixes.cov_odo, rtol=1e-10, atol=1e-20)
+    np.testing.assert_allclose(other.fixes.d2, run.fixes.d2, rtol=1e-9)
+
+    # And the covariance is the propagation of the interpolated counts up to 7.25 s
+    # (with the step at 2.5 s split as well: the model term depends on the steps).
+    n = np.diff(np.array([0, 1, 2, 2.5, 3, 4, 5, 6, 7, 7.25]) * per_m)
+    direct = propagate(n, n, params, cov0=fx.cov[0])
+    np.testing.assert_allclose(run.endpoint.cov_odo, direct.cov[0], rtol=1e-10)
+
+
+def test_heading_is_wrapped_near_pi(params: RobotParams) -> None:
+    # Start at heading pi - 0.01 and spin +0.02 rad on the spot: the odometry says
+    # pi + 0.01 (unwrapped), the reference says -pi + 0.01. Both are the same heading.
+    b = params.wheelbase_m
+    per_m = params.counts_per_revolution / (2 * math.pi * params.right_wheel_radius_m)
+    wheel = 0.5 * b * 0.02 * per_m
+    t = np.array([0.0, 1.0, 2.0])
+    enc = EncoderSamples(t, np.array([0.0, -wheel / 2, -wheel]), np.array([0.0, wheel / 2, wheel]))
+    start = math.pi - 0.01
+    fx = fixes([0.0, 2.0], [[0, 0, start], [0, 0, -math.pi + 0.01 + 1e-4]], sigma=1e-3)
+    run = check_run(Log("spin", enc, fx), params)
+    end = run.endpoint
+    assert end.innovation[2] == pytest.approx(1e-4, abs=1e-9)
+    assert end.odometry[2] == pytest.approx(-math.pi + 0.01, abs=1e-9)  # reported wrapped
+    assert end.d2_pose < 1.0
+    assert end.inside_pose
+
+
+def test_intermediate_fixes_are_all_tested(params: RobotParams) -> None:
+    rng = np.random.default_rng(5)
+    sim = simulate_run(parse_path("straight:2"), params, rng, rate_hz=10, fix_interval_s=1.0)
+    run = check_run(sim.log, params)
+    assert len(run.fixes) == len(sim.log.fixes) - 1
+    np.testing.assert_array_equal(run.fixes.t_s, sim.log.fixes.t_s[1:])
+    assert run.endpoint.t_s == sim.log.fixes.t_s[-1]
+    # C_odo grows along the straight (lateral variance from the wheelbase and radii).
+    assert np.all(np.diff(run.fixes.cov_odo[:, 1, 1]) > 0)
+
+
+def test_track_for_plots(params: RobotParams) -> None:
+    rng = np.random.default_rng(1)
+    sim = simulate_run(parse_path("fb:1"), params, rng, rate_hz=50)
+    run = check_run(sim.log, params, track_points=20)
+    assert 15 <= run.track_pose.shape[0] <= 25
+    assert run.track_cov.shape == (run.track_pose.shape[0], 3, 3)
+    assert check_run(sim.log, params).track_pose.shape == (0, 3)
+
+
+# --- bad input -----------------------------------------------------------------------
+
+
+def test_a_log_without_fixes_cannot_be_verified(params: RobotParams) -> None:
+    log = straight_log(params, Fixes.empty())
+    with pytest.raises(LogFormatError, match="no reference fixes"):
+        check_run(log, params)
+
+
+def test_a_single_fix_cannot_be_verified(params: RobotParams) -> None:
+    log = straight_log(params, fixes([0.0], [[0, 0, 0]]))
+    with pytest.raises(LogFormatError, match="at least one later fix"):
+        check_run(log, params)
+
+
+def test_fixes_after_the_encoder_log_are_left_out_with_a_note(params: RobotParams) -> None:
+    fx = fixes([0.0, 5.0, 12.0], [[0, 0, 0], [5, 0, 0], [12, 0, 0]], sigma=1e-3)
+    run = check_run(straight_log(params, fx), params)
+    assert run.endpoint.t_s == 5.0
+    assert any("not compared" in note for note in run.notes)
+
+
+def test_first_fix_outside_the_encoder_log(params: RobotParams) -> None:
+    fx = fixes([-1.0, 5.0], [[0, 0, 0], [5, 0, 0]], sigma=1e-3)
+    with pytest.raises(LogFormatError, match="outside the encoder"):
+        check_run(straight_log(params, fx), params)
+
+
+@pytest.mark.parametrize("confidence", [0.0, 1.0, -0.5, math.nan])
+def test_confidence_must_be_a_probability(params: RobotParams, confidence: float) -> None:
+    fx = fixes([0.0, 5.0], [[0, 0, 0], [5, 0, 0]], sigma=1e-3)
+    with pytest.raises(ValueError, match="confidence"):
+        check_run(straight_log(params, fx), params, confidence=confidence)
+
+
+# --- set statistics against closed forms ----------------------------------------------
+
+
+def test_single_run_passes_iff_inside() -> None:
+    assert set_statistics([5.9]).verdict is Verdict.PASS
+    s = set_statistics([6.0])
+    assert s.verdict is Verdict.FAIL
+    assert s.p_value == pytest.approx(0.05)  # P(X >= 1 | 1, 0.05), not < alpha: the rule decides
+    assert s.inside_rate == 0.0
+
+
+def test_binomial_p_value_closed_form() -> None:
+    # 1 of 20 outside: P(X >= 1) = 1 - 0.95^20 = 0.6415 -> pass.
+    s = set_statistics([1.0] * 19 + [10.0])
+    assert s.outside == 1
+    assert s.p_value == pytest.approx(1 - 0.95**20, rel=1e-12)
+    assert s.verdict is Verdict.PASS
+    # 4 of 20 outside: P(X >= 4) = 0.0159 < 0.05 -> fail.
+    s = set_statistics([1.0] * 16 + [10.0] * 4)
+    expected = 1 - sum(math.comb(20, k) * 0.05**k * 0.95 ** (20 - k) for k in range(4))
+    assert s.p_value == pytest.approx(expected, rel=1e-10)
+    assert s.verdict is Verdict.FAIL
+    assert "4 of 20" in s.reasons[0]
+    # At alpha = 0.01 the same set passes.
+    assert set_statistics([1.0] * 16 + [10.0] * 4, alpha=0.01).verdict is Verdict.PASS
+
+
+def test_strict_fails_on_any_run_outside() -> None:
+    d2 = [1.0] * 19 + [10.0]
+    assert set_statistics(d2).verdict is Verdict.PASS
+    s = set_statistics(d2, strict=True)
+    assert s.verdict is Verdict.FAIL
+    assert "strict" in s.reasons[0]
+    assert set_statistics([1.0] * 20, strict=True).verdict is Verdict.PASS
+
+
+def test_anees_bounds_and_flags() -> None:
+    n = 10
+    s = set_statistics([2.0] * n)
+    assert s.anees == pytest.approx(2.0)
+    lo, hi = s.anees_bounds
+    assert lo == pytest.approx(stats.chi2.ppf(0.025, 2 * n) / n)
+    assert hi == pytest.approx(stats.chi2.ppf(0.975, 2 * n) / n)
+    assert s.consistency is Consistency.CONSISTENT
+    assert set_statistics([0.2] * n).consistency is Consistency.CONSERVATIVE
+    assert set_statistics([0.2] * n).verdict is Verdict.PASS  # conservative is a finding
+    assert set_statistics([5.0] * n).consistency is Consistency.OVERCONFIDENT
+
+
+def test_infinite_d2_is_outside_and_overconfident() -> None:
+    s = set_statistics([1.0, math.inf])
+    assert s.outside == 1
+    assert s.consistency is Consistency.OVERCONFIDENT
+
+
+def test_set_statistics_rejects_nonsense() -> None:
+    with pytest.raises(ValueError):
+        set_statistics([])
+    with pytest.raises(ValueError):
+        set_statistics([math.nan])
+    with pytest.raises(ValueError, match="alpha"):
+        set_statistics([1.0], alpha=1.0)
+
+
+def test_summarize_orders_by_input_index(params: RobotParams) -> None:
+    runs = simulated_set(params, params, 3, seed=2, path="straight:1")
+    failures = [LogFailure("bad", "bad: broken", 1)]
+    runs = [dataclasses.replace(r, index=i) for r, i in zip(runs, (3, 0, 2), strict=True)]
+    result = summarize(list(reversed(runs)), failures)
+    assert [r.index for r in result.runs] == [0, 2, 3]
+    assert result.statistics is not None and result.statistics.runs == 3
+    assert summarize([], failures).verdict is Verdict.FAIL
+    with pytest.raises(ValueError):
+        summarize(runs, confidence=0.9)
+
+
+# --- statistics on simulated sets -------------------------------------------------------
+
+
+def test_exact_method_covers_95_percent_within_binomial_bounds(params: RobotParams) -> None:
+    n = 200
+    runs = simulated_set(params, params, n, seed=20240)
+    result = summarize(runs)
+    s = result.statistics
+    assert s is not None
+    lo, hi = stats.binom.interval(0.999, n, 0.95)
+    assert lo <= s.inside <= hi, f"{s.inside} of {n} inside, 99.9 % interval [{lo}, {hi}]"
+    assert result.verdict is Verdict.PASS
+    a_lo = stats.chi2.ppf(0.0005, 2 * n) / n
+    a_hi = stats.chi2.ppf(0.9995, 2 * n) / n
+    assert a_lo <= s.anees <= a_hi
+    # The full-pose test: chi2 with 3 dof.
+    pose_inside = sum(r.endpoint.inside_pose for r in runs)
+    assert lo <= pose_inside <= hi
+
+
+def test_declared_uncertainty_too_small_fails(params: RobotParams) -> None:
+    runs = simulated_set(params, scaled(params, 0.2), 60, seed=7)
+    s = summarize(runs).statistics
+    assert s is not None
+    assert s.verdict is Verdict.FAIL
+    assert s.consistency is Consistency.OVERCONFIDENT
+    assert s.p_value < 1e-6
+
+
+def test_declared_uncertainty_too_large_is_flagged_conservative(params: RobotParams) -> None:
+    runs = simulated_set(params, scaled(params, 5.0), 60, seed=8)
+    s = summarize(runs).statistics
+    assert s is not None
+    assert s.verdict is Verdict.PASS
+    assert s.inside == s.runs
+    assert s.consistency is Consistency.CONSERVATIVE
+
+
+def test_verify_logs_in_memory(params: RobotParams) -> None:
+    rng = np.random.default_rng(3)
+    logs = [simulate_run(parse_path("fb:1"), params, rng, rate_hz=10).log for _ in range(4)]
+    result = verify_logs(logs, params, Method.PAPER)
+    assert result.method is Method.PAPER
+    assert [r.index for r in result.runs] == [0, 1, 2, 3]
+    assert result.d2.shape == (4,)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", ["straight:2,spin:-135,straight:1", "square:1:ccw", "fb:3"])
+def test_coverage_over_many_runs_and_every_fix(params: RobotParams, path: str) -> None:
+    # 1500 runs with a fix every 2 s: endpoint and intermediate fixes both cover 95 %.
+    n = 1500
+    runs = simulated_set(params, params, n, seed=11, path=path, fix_interval_s=2.0)
+    s = summarize(runs).statistics
+    assert s is not None
+    lo, hi = stats.binom.interval(0.999, n, 0.95)
+    assert lo <= s.inside <= hi
+    assert stats.chi2.ppf(0.0005, 2 * n) / n <= s.anees <= stats.chi2.ppf(0.9995, 2 * n) / n
+    # Every compared fix is marginally chi2_2 (fixes of one run are correlated, so only
+    # the mean is checked, with a loose bound).
+    all_d2 = np.concatenate([r.fixes.d2 for r in runs])
+    assert abs(np.mean(all_d2) - 2.0) < 0.15
+    pose = sum(r.endpoint.inside_pose for r in runs)
+    assert lo <= pose <= hi
