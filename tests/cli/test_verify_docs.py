@@ -1,4 +1,4 @@
-"""The "use it in CI" jobs of docs/verify.md: valid YAML, and their command runs as written."""
+"""The README's "Use it in CI" jobs: valid YAML, and their command runs as written."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from click.testing import CliRunner
 
 from odocov.cli.main import cli
 
-DOC = Path(__file__).resolve().parents[2] / "docs" / "verify.md"
+DOC = Path(__file__).resolve().parents[2] / "README.md"
 
 
 def yaml_blocks() -> list[Any]:
