@@ -77,7 +77,7 @@ def _line_of(path: Path, row: int) -> int:
 def _numbers(path: Path, frame: pd.DataFrame, column: str, allow_empty: bool = False) -> FloatArray:
     """A column as floats; the first cell that is not a finite number is an error."""
     text = frame[column].str.strip()
-    values = pd.to_numeric(text, errors="coerce").to_numpy(dtype=np.float64)
+    values: FloatArray = pd.to_numeric(text, errors="coerce").to_numpy(dtype=np.float64)
     bad = ~np.isfinite(values)
     if allow_empty:
         bad &= (text != "").to_numpy()

@@ -62,7 +62,8 @@ class Block:
     def total(self, start: float, inc: FloatArray | float) -> tuple[float, FloatArray]:
         """(value after the block, values after the wanted steps)."""
         if np.ndim(inc) == 0:
-            return start + float(inc) * self.n, start + float(inc) * (self.want + 1.0)
+            at = start + float(inc) * (self.want + 1.0)
+            return start + float(inc) * self.n, at.astype(np.float64)
         if self.want.size == 0:
             return start + float(np.sum(inc)), np.zeros(0)
         total = np.cumsum(inc)
