@@ -31,7 +31,7 @@ __all__ = [
 ]
 
 #: Steps processed per block in the batch form; bounds the working memory.
-BLOCK_STEPS = 1 << 12
+BLOCK_STEPS = 1 << 16
 
 
 class Method(enum.Enum):

@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from odocov.params import RobotParams
-from odocov.propagation.kinematics import TWO_PI
+from odocov.propagation.kinematics import TWO_PI, sincos
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -58,6 +58,26 @@ class Block:
         before[0] = start
         np.add(total[:-1], start, out=before[1:])
         return before, start + float(total[-1]), start + total[self.want]
+
+    def products(
+        self, start: float, terms: list[tuple[float, FloatArray | float, FloatArray | float]]
+    ) -> tuple[float, FloatArray]:
+        """Like :meth:`total` for an increment sum_i c_i * u_i * v_i.
+
+        Only the end value is wanted most of the time, and then each term is one dot
+        product, with no temporary array.
+        """
+        if self.want.size:
+            return self.total(start, sum(c * u * v for c, u, v in terms))
+        end = start
+        for c, u, v in terms:
+            if np.ndim(v) == 0:  # u summed over the steps, times a constant
+                end += c * float(v) * (float(np.sum(u)) if np.ndim(u) else float(u) * self.n)
+            else:
+                # einsum, not dot or vecdot: those call a threaded BLAS, whose threads
+                # cost more to wake than a block takes on a busy 2-core machine.
+                end += c * float(np.einsum("i,i->", u, v))
+        return end, np.zeros(0)
 
     def total(self, start: float, inc: FloatArray | float) -> tuple[float, FloatArray]:
         """(value after the block, values after the wanted steps)."""
@@ -119,20 +139,16 @@ def block_geometry(
     s_r, s_l = rr * a_r, rl * a_l
     ds = 0.5 * (s_r + s_l)
     dtheta = (s_r - s_l) / b
-    # The heading is linear in the cumulative wheel rotations: two cumulative sums give
-    # the heading and, later, the heading rows of A (exact) or I (paper).
+    # The cumulative wheel rotations give the heading rows of A (exact) or I (paper);
+    # the heading has its own sum, which stays accurate where the rotations grow large.
     turn_r, turn_r_end, turn_r_at = blk.running(0.0, a_r)
     turn_l, turn_l_end, turn_l_at = blk.running(0.0, a_l)
     x0, y0, h0 = (float(v) for v in pose)
-    heading = h0 + (rr * turn_r - rl * turn_l) / b
-    # cos/sin are far cheaper on arguments reduced to [-pi, pi].
-    reduced = heading - TWO_PI * np.rint(heading / TWO_PI)
-    cos_h, sin_h = np.cos(reduced), np.sin(reduced)
+    heading, h_end, h_at = blk.running(h0, dtheta)
+    cos_h, sin_h = sincos(heading)
     dx, dy = ds * cos_h, ds * sin_h
     x_end, x_at = blk.total(x0, dx)
     y_end, y_at = blk.total(y0, dy)
-    h_end = h0 + (rr * turn_r_end - rl * turn_l_end) / b
-    h_at = h0 + (rr * turn_r_at - rl * turn_l_at) / b
     return BlockGeometry(
         a_r=a_r, a_l=a_l, s_r=s_r, s_l=s_l, ds=ds, dtheta=dtheta,
         turn_r=turn_r, turn_l=turn_l, turn_r_end=turn_r_end, turn_l_end=turn_l_end,

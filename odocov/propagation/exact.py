@@ -82,10 +82,16 @@ def exact_chunk(
     ]
     # x, y rows: G_x = [a_R/2 cos, a_L/2 cos, 0], G_y likewise with sin; plus v_k * heading row.
     half_r, half_l = 0.5 * geo.a_r, 0.5 * geo.a_l
-    g_x = (half_r * cos_h, half_l * cos_h, 0.0)
-    g_y = (half_r * sin_h, half_l * sin_h, 0.0)
-    x_cols = [blk.total(a[0, j], g_x[j] - dy * t_cols[j][0]) for j in range(3)]
-    y_cols = [blk.total(a[1, j], g_y[j] + dx * t_cols[j][0]) for j in range(3)]
+    x_cols = [
+        blk.products(a[0, 0], [(1.0, half_r, cos_h), (-1.0, dy, t_cols[0][0])]),
+        blk.products(a[0, 1], [(1.0, half_l, cos_h), (-1.0, dy, t_cols[1][0])]),
+        blk.products(a[0, 2], [(-1.0, dy, t_cols[2][0])]),
+    ]
+    y_cols = [
+        blk.products(a[1, 0], [(1.0, half_r, sin_h), (1.0, dx, t_cols[0][0])]),
+        blk.products(a[1, 1], [(1.0, half_l, sin_h), (1.0, dx, t_cols[1][0])]),
+        blk.products(a[1, 2], [(1.0, dx, t_cols[2][0])]),
+    ]
 
     # P_{k+1} = F P F^T + Q with F = I + v e3^T, v = [-dy, dx, 0]:
     #   (F P F^T)_ij = P_ij + v_i P_2j + P_i2 v_j + v_i v_j P_22
@@ -96,9 +102,16 @@ def exact_chunk(
     p_tt, p_tt_end, p_tt_at = blk.running(p[2, 2], q_tt)
     p_xt, p_xt_end, p_xt_at = blk.running(p[0, 2], q_xt - dy * p_tt)
     p_yt, p_yt_end, p_yt_at = blk.running(p[1, 2], q_yt + dx * p_tt)
-    p_xx_end, p_xx_at = blk.total(p[0, 0], q_xx - 2.0 * dy * p_xt + dy * dy * p_tt)
-    p_xy_end, p_xy_at = blk.total(p[0, 1], q_xy - dy * p_yt + dx * p_xt - dx * dy * p_tt)
-    p_yy_end, p_yy_at = blk.total(p[1, 1], q_yy + 2.0 * dx * p_yt + dx * dx * p_tt)
+    dy_p_tt, dx_p_tt = dy * p_tt, dx * p_tt
+    p_xx_end, p_xx_at = blk.products(
+        p[0, 0], [(1.0, q_xx, 1.0), (-2.0, dy, p_xt), (1.0, dy, dy_p_tt)]
+    )
+    p_xy_end, p_xy_at = blk.products(
+        p[0, 1], [(1.0, q_xy, 1.0), (-1.0, dy, p_yt), (1.0, dx, p_xt), (-1.0, dx, dy_p_tt)]
+    )
+    p_yy_end, p_yy_at = blk.products(
+        p[1, 1], [(1.0, q_yy, 1.0), (2.0, dx, p_yt), (1.0, dx, dx_p_tt)]
+    )
 
     end = ExactState(
         pose=geo.pose_end,

@@ -165,3 +165,41 @@ def wrap_angle(angle: npt.ArrayLike) -> FloatArray:
     a = np.asarray(angle, dtype=np.float64)
     wrapped = np.mod(a + math.pi, TWO_PI) - math.pi
     return np.where(wrapped == -math.pi, math.pi, wrapped)
+
+
+# --- cosine and sine of many headings at once -------------------------------------
+#
+# numpy's float64 cos and sin go through scalar libm calls (about 30 ns each per
+# element here), which would be most of a batch propagation's time. A table of
+# 4096 points around the circle plus a short Taylor series for the remainder is
+# as accurate (a few ulp) and several times faster:
+#   angle = k * step + r,  |r| <= step / 2 = 7.7e-4 rad
+#   cos(angle) = cos(k step) cos r - sin(k step) sin r, likewise for sin,
+# with sin r = r - r^3/6 + r^5/120 and cos r = 1 - r^2/2 + r^4/24 (the next terms
+# are below 1e-21). k * step is subtracted in three parts (Cody & Waite), the last
+# being what the double nearest to 2 pi misses, so the remainder stays exact for
+# headings of many thousand turns.
+_SINCOS_POINTS = 4096
+_STEP = TWO_PI / _SINCOS_POINTS
+_STEP_HI = float(np.float32(_STEP))  # 24 significant bits: k * _STEP_HI is exact
+_STEP_MID = _STEP - _STEP_HI  # exact: the two differ in their last 29 bits only
+_STEP_LO = 2.4492935982947064e-16 / _SINCOS_POINTS  # (2 pi - double(2 pi)) / 4096
+_TABLE_ANGLES = np.arange(_SINCOS_POINTS) * _STEP
+_COS_TABLE = np.cos(_TABLE_ANGLES)
+_SIN_TABLE = np.sin(_TABLE_ANGLES)
+
+
+def sincos(angle: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """cos and sin of an array of angles [rad], to within a few ulp of numpy's.
+
+    Valid for |angle| < 2**29 * 2 pi / 4096 (about 8e5 rad, 130 000 turns).
+    """
+    k = np.rint(angle * (1.0 / _STEP))
+    r = ((angle - k * _STEP_HI) - k * _STEP_MID) - k * _STEP_LO
+    index = k.astype(np.int64) & (_SINCOS_POINTS - 1)
+    cos_k = _COS_TABLE[index]
+    sin_k = _SIN_TABLE[index]
+    r2 = r * r
+    sin_r = r * (1.0 - r2 * (1.0 / 6.0 - r2 * (1.0 / 120.0)))
+    cos_r = 1.0 - r2 * (0.5 - r2 * (1.0 / 24.0))
+    return cos_k * cos_r - sin_k * sin_r, sin_k * cos_r + cos_k * sin_r

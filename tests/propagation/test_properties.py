@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
@@ -143,3 +144,40 @@ def test_results_are_read_only() -> None:
     for arr in (result.pose, result.cov, result.sensitivity, result.random_cov, result.index):
         assert arr is not None
         assert not arr.flags.writeable
+
+
+def test_sincos_matches_numpy_over_many_turns() -> None:
+    from odocov.propagation.kinematics import sincos
+
+    rng = np.random.default_rng(0)
+    for scale in (1.0, 100.0, 1e5):
+        angle = rng.uniform(-scale, scale, 200_000)
+        c, s = sincos(angle)
+        np.testing.assert_allclose(c, np.cos(angle), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(s, np.sin(angle), rtol=0, atol=1e-15)
+    special = np.array([0.0, np.pi / 2, np.pi, -np.pi, 2 * np.pi, 1e-300, -0.0])
+    c, s = sincos(special)
+    np.testing.assert_allclose(c, np.cos(special), atol=1e-15)
+    np.testing.assert_allclose(s, np.sin(special), atol=1e-15)
+
+
+@pytest.mark.parametrize("method", list(Method))
+def test_long_run_batch_equals_streaming(method: Method) -> None:
+    # 30 000 steps of a wandering drive, across several blocks.
+    rng = np.random.default_rng(4)
+    steps = 30_000
+    base = 4.0 + np.cumsum(rng.normal(0, 0.05, steps)).clip(-3, 3)
+    turn = 2.0 * np.sin(np.arange(steps) / 3000.0)
+    nr, nl = np.round(base + turn), np.round(base - turn)
+    params = RobotParams(
+        4000, 0.0898, 0.0897, 0.7543, 2e-4, 2e-4, 5e-4,
+        model=ModelUncertainty(ModelForm.INCREMENT, xy=1e-6, heading=1e-6),
+    )  # fmt: skip
+    batch = propagate(nr, nl, params, method=method, block_steps=8192)
+    stream = make_propagator(params, method)
+    for a, b in zip(nr.tolist(), nl.tolist(), strict=True):
+        stream.step(a, b)
+    np.testing.assert_allclose(
+        batch.cov[0], stream.cov, rtol=1e-12, atol=1e-12 * _scale(stream.cov)
+    )
+    np.testing.assert_allclose(batch.pose[0], stream.pose, rtol=1e-12, atol=1e-12)
