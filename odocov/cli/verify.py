@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -196,7 +197,7 @@ def default_jobs() -> int:
 @contextlib.contextmanager
 def _progress(count: int) -> Iterator[Any]:
     """A progress bar on stderr when it is a terminal, else a stand-in that does nothing."""
-    stream = click.get_text_stream("stderr")
+    stream = sys.stderr
     if count > 1 and stream.isatty():
         with click.progressbar(length=count, label="verifying", file=stream) as bar:
             yield bar

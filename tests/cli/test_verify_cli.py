@@ -294,8 +294,7 @@ def test_progress_bar_only_on_a_terminal(
     data: dict[str, Path], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import io
-
-    import click
+    import sys
 
     from odocov.cli import verify as verify_cli
     from odocov.io import ReadOptions
@@ -306,7 +305,7 @@ def test_progress_bar_only_on_a_terminal(
             return True
 
     screen = Terminal()
-    monkeypatch.setattr(click, "get_text_stream", lambda name: screen)
+    monkeypatch.setattr(sys, "stderr", screen)
     tasks = [
         verify_cli.Task(
             path=data["logs"] / f"run_{i:03d}", index=i, params=PARAMS,
