@@ -195,11 +195,26 @@ def sincos(angle: FloatArray) -> tuple[FloatArray, FloatArray]:
     Valid for |angle| < 2**29 * 2 pi / 4096 (about 8e5 rad, 130 000 turns).
     """
     k = np.rint(angle * (1.0 / _STEP))
-    r = ((angle - k * _STEP_HI) - k * _STEP_MID) - k * _STEP_LO
-    index = k.astype(np.int64) & (_SINCOS_POINTS - 1)
+    r = angle - k * _STEP_HI
+    r -= k * _STEP_MID
+    r -= k * _STEP_LO
+    index = k.astype(np.int64)
+    index &= _SINCOS_POINTS - 1
     cos_k = _COS_TABLE[index]
     sin_k = _SIN_TABLE[index]
     r2 = r * r
-    sin_r = r * (1.0 - r2 * (1.0 / 6.0 - r2 * (1.0 / 120.0)))
-    cos_r = 1.0 - r2 * (0.5 - r2 * (1.0 / 24.0))
-    return cos_k * cos_r - sin_k * sin_r, sin_k * cos_r + cos_k * sin_r
+    # sin r = r (1 - r^2 (1/6 - r^2/120)),  cos r = 1 - r^2 (1/2 - r^2/24); in place.
+    sin_r = r2 * (1.0 / 120.0)
+    np.subtract(1.0 / 6.0, sin_r, out=sin_r)
+    sin_r *= r2
+    np.subtract(1.0, sin_r, out=sin_r)
+    sin_r *= r
+    cos_r = r2 * (1.0 / 24.0)
+    np.subtract(0.5, cos_r, out=cos_r)
+    cos_r *= r2
+    np.subtract(1.0, cos_r, out=cos_r)
+    cos = cos_k * cos_r
+    cos -= sin_k * sin_r
+    sin = sin_k * cos_r
+    sin += cos_k * sin_r
+    return cos, sin
