@@ -99,7 +99,9 @@ def main() -> None:
     for method in Method:
         t_end = _best_of(lambda m=method: propagate(nr, nl, p, method=m), args.repeats)
         every = np.arange(args.steps + 1)
-        t_all = _best_of(lambda m=method: propagate(nr, nl, p, method=m, at=every), args.repeats)
+        t_all = _best_of(
+            lambda m=method, at=every: propagate(nr, nl, p, method=m, at=at), args.repeats
+        )
         rate_end, rate_all = args.steps / t_end / 1e6, args.steps / t_all / 1e6
         print(f"  {method.value:5s}  endpoint only {rate_end:6.1f} M steps/s ({t_end * 1e3:.0f} ms)"
               f"   every step's C {rate_all:6.1f} M steps/s ({t_all * 1e3:.0f} ms)")  # fmt: skip

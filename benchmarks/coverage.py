@@ -35,8 +35,9 @@ def main() -> None:
     args = parser.parse_args()
     limit = stats.chi2.ppf(0.95, 2)
     lo, hi = stats.binom.interval(0.99, args.runs, 0.95)
+    band = f"{lo / args.runs:.3f}-{hi / args.runs:.3f}"
     print(f"inside rate of the 95 % ellipse, {args.runs} runs per cell"
-          f" (99 % binomial range for a correct method: {lo / args.runs:.3f}-{hi / args.runs:.3f})")  # fmt: skip
+          f" (99 % binomial range for a correct method: {band})")  # fmt: skip
     print(f"{'path':34s} {'model':16s} {'exact':>7s} {'paper':>7s}")
     for spec in PATHS:
         for name, model in MODELS.items():

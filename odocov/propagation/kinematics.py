@@ -76,7 +76,8 @@ def model_noise(
         q = norm_sq
     else:  # np.sqrt for arrays; math.sqrt keeps the streaming form in plain floats
         q = np.sqrt(norm_sq) if isinstance(norm_sq, np.ndarray) else math.sqrt(norm_sq)
-    return (q * model.xy, 0.0, 0.0, q * model.xy, 0.0, q * model.heading)
+    q_xy = q * model.xy  # one array for both x and y
+    return (q_xy, 0.0, 0.0, q_xy, 0.0, q * model.heading)
 
 
 def integrate(
