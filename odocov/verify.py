@@ -30,7 +30,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy import stats
 
 from odocov.ellipse import Ellipse, chi2_quantile, confidence_ellipse
 from odocov.errors import LogFormatError
@@ -459,6 +458,8 @@ def set_statistics(
     inside = int(np.count_nonzero(values <= threshold))
     outside = n - inside
     p_out = 1.0 - confidence
+    from scipy import stats  # here, not at import: it costs the CLI a second to start
+
     # P(X >= m) for X ~ Binomial(n, 1 - p); sf(m - 1) = P(X > m - 1).
     p_value = float(stats.binom.sf(outside - 1, n, p_out))
     ci = stats.binomtest(inside, n, confidence).proportion_ci(1.0 - alpha, method="exact")

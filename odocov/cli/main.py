@@ -48,18 +48,10 @@ def cli(ctx: click.Context, debug: bool) -> None:
 
 
 def _register() -> None:
-    from odocov.cli import replay, simulate
+    from odocov.cli import info, replay, simulate, verify
 
-    cli.add_command(replay.replay)
-    cli.add_command(simulate.simulate)
-    for name in ("info", "verify", "montecarlo", "calibrate"):
-        try:
-            module = __import__(f"odocov.cli.{name}", fromlist=[name])
-        except ModuleNotFoundError as err:
-            if err.name != f"odocov.cli.{name}":
-                raise
-            continue
-        cli.add_command(getattr(module, name))
+    for command in (replay.replay, verify.verify, simulate.simulate, info.info):
+        cli.add_command(command)
 
 
 _register()

@@ -22,7 +22,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from scipy import stats
 
 from odocov.ellipse import chi2_quantile, confidence_ellipse
 from odocov.report.text import percent
@@ -360,6 +359,8 @@ def d2_png(runs: Sequence[RunCheck], *, alpha: float = 0.05, dpi: int = 120) -> 
     all_d2 = np.concatenate([r.fixes.d2 for r in runs])
     n = d2.shape[0]
     threshold = chi2_quantile(confidence, DOF_XY)
+    from scipy import stats
+
     chi2 = stats.chi2(DOF_XY)
     finite = d2[np.isfinite(d2)]
     anees = float(np.mean(d2))
