@@ -10,26 +10,13 @@ from click.testing import CliRunner
 from odocov.cli.main import cli
 from odocov.io import read_log
 
-PARAMS = """\
-[kinematics]
-counts_per_revolution = 4000
-right_wheel_radius = 0.0898
-left_wheel_radius = 0.0898
-wheelbase = 0.7543
-[uncertainty]
-right_wheel_radius = 0.0002
-left_wheel_radius = 0.0002
-wheelbase = 0.0005
-[uncertainty.model]
-form = "increment"
-xy = 1e-6
-heading = 1e-6
-"""
+#: The seed's vehicle as shipped with the sample logs.
+SAMPLE_PARAMS = Path(__file__).resolve().parents[2] / "sample_logs" / "robot.toml"
 
 
 def _params(tmp_path: Path) -> Path:
     path = tmp_path / "robot.toml"
-    path.write_text(PARAMS)
+    path.write_bytes(SAMPLE_PARAMS.read_bytes())
     return path
 
 

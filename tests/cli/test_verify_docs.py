@@ -47,24 +47,7 @@ def test_github_workflow_is_complete() -> None:
 def ci_repo(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     """A repository as the CI section assumes it: robot.toml and a folder logs/."""
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "robot.toml").write_text(
-        """\
-[kinematics]
-counts_per_revolution = 4000
-right_wheel_radius = 0.0898
-left_wheel_radius = 0.0898
-wheelbase = 0.7543
-[uncertainty]
-right_wheel_radius = 0.0002
-left_wheel_radius = 0.0002
-wheelbase = 0.0005
-[uncertainty.model]
-form = "increment"
-xy = 1e-6
-heading = 1e-6
-""",
-        encoding="utf-8",
-    )
+    (tmp_path / "robot.toml").write_bytes((DOC.parent / "sample_logs" / "robot.toml").read_bytes())
     result = CliRunner().invoke(
         cli,
         ["simulate", "logs", "--params", "robot.toml", "--path", "fb:1", "--runs", "3",
