@@ -31,12 +31,12 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from odocov.angles import wrap_angle
 from odocov.ellipse import Ellipse, chi2_quantile, confidence_ellipse
 from odocov.errors import LogFormatError
 from odocov.log import Log
 from odocov.params import RobotParams
 from odocov.propagation import Method
-from odocov.propagation.kinematics import wrap_angle
 from odocov.replay import Start, replay
 
 FloatArray = npt.NDArray[np.float64]

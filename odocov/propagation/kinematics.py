@@ -19,7 +19,10 @@ from typing import TypeVar
 import numpy as np
 import numpy.typing as npt
 
+from odocov.angles import wrap_angle
 from odocov.params import ModelForm, ModelUncertainty
+
+__all__ = ["endpoints", "integrate", "model_noise", "sincos", "wheel_travel", "wrap_angle"]
 
 FloatArray = npt.NDArray[np.float64]
 #: A Python float (streaming) or a float array (batch).
@@ -159,13 +162,6 @@ def endpoints(
         out[start : start + block, 1] = y0 + np.sum(ds * np.sin(heading), axis=1)
         out[start : start + block, 2] = h0 + (rr[:, 0] * cum_r[-1] - rl[:, 0] * cum_l[-1]) / b[:, 0]
     return out
-
-
-def wrap_angle(angle: npt.ArrayLike) -> FloatArray:
-    """Angles wrapped to (-pi, pi]."""
-    a = np.asarray(angle, dtype=np.float64)
-    wrapped = np.mod(a + math.pi, TWO_PI) - math.pi
-    return np.where(wrapped == -math.pi, math.pi, wrapped)
 
 
 # --- cosine and sine of many headings at once -------------------------------------

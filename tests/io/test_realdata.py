@@ -17,8 +17,9 @@ import pytest
 from odocov.errors import LogFormatError, OdocovError
 from odocov.io import ReadOptions, read_log
 from odocov.io.bagsource import BagSource
+from odocov.io.inspect import inspect_log
 from odocov.io.options import TimeSource
-from odocov.io.rosbag import inspect_log, read_bag
+from odocov.io.rosbag import read_bag
 
 REALDATA = (Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata").resolve()
 

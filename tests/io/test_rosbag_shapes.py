@@ -11,15 +11,15 @@ import pytest
 
 from odocov.errors import LogFormatError, OdocovError, ParamsError, TopicNotFoundError
 from odocov.io import ReadOptions, read_log
+from odocov.io.inspect import inspect_log
 from odocov.io.options import TimeSource
 from odocov.io.rosbag import (
-    EncoderKind,
-    inspect_log,
     odometry_to_counts,
     read_bag,
     wrap_angle,
     yaw_from_quaternion,
 )
+from odocov.io.selection import EncoderKind
 
 INT32 = "std_msgs/msg/Int32"
 JOINT_STATE = "sensor_msgs/msg/JointState"
