@@ -115,6 +115,17 @@ def write_track(path: Path, result: Replay) -> None:
     frame.to_csv(path, index=False, float_format="%.12g")
 
 
+def write_track_png(path: Path, result: Replay) -> None:
+    """track.png: the path with 95 % ellipses along it (seed Fig. 12)."""
+    from odocov.report.plots import track_png  # matplotlib only when a figure is wanted
+
+    assert result.track is not None  # replay was asked for a track
+    if result.track.pose.shape[0] < 2:
+        return  # a run of no steps has no path to draw
+    title = f"{Path(result.source).name}: odometry, {result.method.value} method"
+    path.write_bytes(track_png(result.track.pose, result.track.cov, title=title))
+
+
 @click.command()
 @click.argument("log", type=click.Path(path_type=Path))
 @params_option
@@ -124,7 +135,7 @@ def write_track(path: Path, result: Replay) -> None:
     "--out",
     "out_dir",
     type=click.Path(file_okay=False, path_type=Path),
-    help="Write track.csv and report.json into this directory.",
+    help="Write track.csv, track.png (path with 95 % ellipses) and report.json here.",
 )
 @click.option(
     "--every",
@@ -166,7 +177,7 @@ def replay(
     if json_path is not None:
         outputs.append(json_path)
     if out_dir is not None:
-        outputs += [out_dir / "track.csv", out_dir / "report.json"]
+        outputs += [out_dir / "track.csv", out_dir / "track.png", out_dir / "report.json"]
     for path in outputs:  # refuse before doing any work
         check_writable(path, force)
 
@@ -192,6 +203,7 @@ def replay(
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
             write_track(out_dir / "track.csv", result)
+            write_track_png(out_dir / "track.png", result)
         except OSError as err:
             raise OdocovError(f"{out_dir}: cannot write ({err.strerror})") from err
         write_json(out_dir / "report.json", doc, force)

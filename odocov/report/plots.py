@@ -1,9 +1,10 @@
-"""Figures of ``odocov verify``, rendered with matplotlib's Agg canvas to PNG bytes.
+"""Figures of ``odocov verify`` and ``replay``, rendered with matplotlib's Agg canvas to PNG bytes.
 
 - :func:`path_png`: the odometric path with confidence ellipses along it (seed Fig. 12);
 - :func:`endpoints_png`: endpoint innovations of all runs against their ellipses,
   in millimetres and whitened (seed Figs. 11 and 13);
-- :func:`d2_png`: the endpoint d2 of all runs against the chi-square distribution.
+- :func:`d2_png`: the endpoint d2 of all runs against the chi-square distribution;
+- :func:`track_png`: one replayed track with its ellipses (``odocov replay --out``).
 
 matplotlib is imported inside the functions (it is slow to import and only reports
 need it), figures are built on an Agg canvas without pyplot (no global state), and
@@ -33,7 +34,7 @@ if TYPE_CHECKING:
 
 FloatArray = npt.NDArray[np.float64]
 
-__all__ = ["d2_png", "endpoints_png", "path_png"]
+__all__ = ["d2_png", "endpoints_png", "path_png", "track_png"]
 
 #: Colours (matplotlib's tab palette): inside, outside, ellipses, other runs.
 INSIDE = "tab:blue"
@@ -103,6 +104,77 @@ def _short(source: str, width: int = 40) -> str:
     return source if len(source) <= width else "…" + source[-(width - 1) :]
 
 
+def _draw_ellipses(
+    ax: Axes, xy: FloatArray, covs: FloatArray, confidence: float, count: int
+) -> float:
+    """About ``count`` confidence ellipses of C along a track; returns their magnification.
+
+    Ellipses too small to see on a path metres long are magnified by a round factor,
+    which the legend states.
+    """
+    from matplotlib.collections import LineCollection
+
+    idx = _spread(xy.shape[0] - 1, count) + 1  # skip the start: C_0 only
+    outlines = [_ellipse_points(covs[i, :2, :2], confidence) for i in idx]
+    a_max = max(float(np.max(np.hypot(o[:, 0], o[:, 1]))) for o in outlines)
+    extent = max(float(np.ptp(xy[:, 0])), float(np.ptp(xy[:, 1])), 1e-3)
+    factor = _nice_factor(0.07 * extent / a_max) if a_max > 0 else 1.0
+    ax.add_collection(
+        LineCollection(
+            [xy[i] + factor * o for i, o in zip(idx, outlines, strict=True)],
+            colors=ELLIPSE,
+            linewidths=1.2,
+            label=f"{percent(confidence)} ellipses of C_odo"
+            + (f", magnified ×{factor:g}" if factor != 1 else ""),
+            zorder=3,
+        )
+    )
+    return factor
+
+
+def _finish_path_axes(ax: Axes, title: str) -> None:
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view()
+    ax.margins(0.08)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, lw=0.4, alpha=0.6)
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize="small", framealpha=0.85)
+
+
+def track_png(
+    track_pose: FloatArray,
+    track_cov: FloatArray,
+    *,
+    title: str,
+    confidence: float = 0.95,
+    ellipses: int = 12,
+    dpi: int = 120,
+) -> bytes:
+    """One replayed track with confidence ellipses along it (seed Fig. 12), for ``replay``.
+
+    Args:
+        track_pose: (T, 3) poses along the track, T >= 2.
+        track_cov: (T, 3, 3) their covariances.
+        title: the figure's title.
+        confidence: probability of the ellipses.
+        ellipses: about how many ellipses along the track.
+        dpi: resolution of the PNG.
+    """
+    if track_pose.shape[0] < 2:
+        raise ValueError("a track needs at least two poses")
+    fig = _figure(7.5, 6.0)
+    ax = fig.add_subplot()
+    xy = track_pose[:, :2]
+    ax.plot(xy[:, 0], xy[:, 1], color=INSIDE, lw=1.6, label="odometry")
+    _draw_ellipses(ax, xy, track_cov, confidence, ellipses)
+    ax.plot(*xy[0], "ko", ms=5, mfc="none", label="start", zorder=4)
+    ax.plot(*xy[-1], "ks", ms=5, mfc="none", label="end", zorder=4)
+    _finish_path_axes(ax, title)
+    return _png(fig, dpi)
+
+
 def path_png(
     runs: Sequence[RunCheck],
     *,
@@ -152,21 +224,7 @@ def path_png(
     label += ", largest endpoint d²)" if len(tracked) > 1 else ")"
     ax.plot(xy[:, 0], xy[:, 1], color=INSIDE, lw=1.6, label=label)
 
-    idx = _spread(xy.shape[0] - 1, ellipses) + 1  # skip the start: C_0 only
-    outlines = [_ellipse_points(shown.track_cov[i, :2, :2], shown.confidence) for i in idx]
-    a_max = max(float(np.max(np.hypot(o[:, 0], o[:, 1]))) for o in outlines)
-    extent = max(float(np.ptp(xy[:, 0])), float(np.ptp(xy[:, 1])), 1e-3)
-    factor = _nice_factor(0.07 * extent / a_max) if a_max > 0 else 1.0
-    ax.add_collection(
-        LineCollection(
-            [xy[i] + factor * o for i, o in zip(idx, outlines, strict=True)],
-            colors=ELLIPSE,
-            linewidths=1.2,
-            label=f"{percent(shown.confidence)} ellipses of C_odo"
-            + (f", magnified ×{factor:g}" if factor != 1 else ""),
-            zorder=3,
-        )
-    )
+    factor = _draw_ellipses(ax, xy, shown.track_cov, shown.confidence, ellipses)
     # Fixes drawn at odometry + factor * innovation, so they sit against the magnified
     # ellipses as the real fixes sit against the real ones.
     ref = shown.fixes.odometry[:, :2] + factor * shown.fixes.innovation[:, :2]
@@ -181,17 +239,10 @@ def path_png(
         zorder=4,
     )
     ax.plot(*shown.start.pose[:2], "ko", ms=5, mfc="none", label="start", zorder=4)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.autoscale_view()
-    ax.margins(0.08)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.grid(True, lw=0.4, alpha=0.6)
     title = f"Odometric path, {shown.method.value} method"
     if len(tracked) > 1:
         title += f" ({len(tracked)} runs)"
-    ax.set_title(title)
-    ax.legend(loc="best", fontsize="small", framealpha=0.85)
+    _finish_path_axes(ax, title)
     return _png(fig, dpi)
 
 

@@ -190,6 +190,22 @@ def test_replay_out_dir(tmp_path: Path, log_dir: Path, params_path: Path) -> Non
     assert report["endpoint"]["cov"][0][0] == pytest.approx(rows[-1, 4], rel=1e-10)
 
 
+def test_replay_out_draws_the_path_with_ellipses(
+    tmp_path: Path, log_dir: Path, params_path: Path
+) -> None:
+    from matplotlib.image import imread
+
+    out = tmp_path / "out"
+    result = run("replay", log_dir, "--params", params_path, "--out", out, "--every", 5)
+    assert result.exit_code == 0, result.output
+    png = out / "track.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert png.stat().st_size > 10_000
+    image = imread(png)
+    assert image.shape[0] > 300 and image.shape[1] > 300
+    assert float(image[..., :3].std()) > 0.02  # lines and text, not a blank canvas
+
+
 def test_replay_out_every_keeps_last_step(tmp_path: Path, log_dir: Path, params_path: Path) -> None:
     out = tmp_path / "out"
     result = run("replay", log_dir, "--params", params_path, "--out", out, "--every", 10)
@@ -394,6 +410,7 @@ def test_existing_out_files_not_overwritten(
     assert_one_line_error(result, str(out / "report.json"))
     assert (out / "report.json").read_text() == "old report\n"
     assert not (out / "track.csv").exists()
+    assert not (out / "track.png").exists()
     result = run("replay", log_dir, "--params", params_path, "--out", out, "--force")
     assert result.exit_code == 0, result.output
     assert json.loads((out / "report.json").read_text())["steps"] == STEPS
