@@ -68,7 +68,7 @@ joint_names = st.lists(
 )
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30, deadline=None, derandomize=True)
 @given(
     ros1=st.booleans(),
     frames=st.lists(

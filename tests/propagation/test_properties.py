@@ -58,7 +58,7 @@ def _scale(c: np.ndarray) -> float:
     return float(np.abs(c).max()) or 1.0
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(counts, robot_params(), st.sampled_from(list(Method)), start_cov)
 def test_covariances_are_symmetric_psd(c, params, method, cov0) -> None:
     nr, nl = c
@@ -69,7 +69,7 @@ def test_covariances_are_symmetric_psd(c, params, method, cov0) -> None:
         assert np.linalg.eigvalsh(cov)[0] >= -1e-10 * s
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(counts, robot_params(), st.sampled_from(list(Method)), start_cov)
 def test_batch_equals_streaming(c, params, method, cov0) -> None:
     nr, nl = c
@@ -82,7 +82,7 @@ def test_batch_equals_streaming(c, params, method, cov0) -> None:
         np.testing.assert_allclose(stream.cov, track.cov[k + 1], rtol=1e-12, atol=1e-12 * scale)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(counts, robot_params(), st.sampled_from(list(Method)), st.integers(1, 9))
 def test_block_size_and_subsets_do_not_matter(c, params, method, block) -> None:
     nr, nl = c
@@ -99,7 +99,7 @@ def test_block_size_and_subsets_do_not_matter(c, params, method, block) -> None:
     np.testing.assert_allclose(end.cov[0], full.cov[-1], rtol=1e-12, atol=1e-13 * scale)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30, deadline=None, derandomize=True)
 @given(counts, st.sampled_from(list(Method)))
 def test_zero_uncertainty_gives_zero_covariance(c, method) -> None:
     nr, nl = c
@@ -108,7 +108,7 @@ def test_zero_uncertainty_gives_zero_covariance(c, method) -> None:
     assert np.all(track.cov == 0.0)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30, deadline=None, derandomize=True)
 @given(counts, robot_params())
 def test_sensitivity_is_the_derivative_of_the_path(c, params) -> None:
     # A_N = d X_N / d p, checked by central differences of eq. 1.
@@ -125,7 +125,7 @@ def test_sensitivity_is_the_derivative_of_the_path(c, params) -> None:
         np.testing.assert_allclose(result.sensitivity[0][:, i], fd, rtol=1e-5, atol=1e-6)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30, deadline=None, derandomize=True)
 @given(counts, robot_params())
 def test_monte_carlo_kernel_matches_integration(c, params) -> None:
     nr, nl = c
