@@ -14,10 +14,11 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 from scipy import stats
+from vehicles import SEED_VEHICLE, scaled
 
 from odocov.errors import LogFormatError
 from odocov.log import EncoderSamples, Fixes, Log
-from odocov.params import ModelForm, ModelUncertainty, RobotParams
+from odocov.params import RobotParams
 from odocov.propagation import Method, propagate
 from odocov.simulate import parse_path, simulate_run
 from odocov.verify import (
@@ -40,26 +41,7 @@ CHI2_2_95 = 5.991464547107979
 @pytest.fixture
 def params() -> RobotParams:
     """The seed's vehicle (Table I) with a small distance-proportional model term."""
-    return RobotParams(
-        counts_per_revolution=4000,
-        right_wheel_radius_m=0.0898,
-        left_wheel_radius_m=0.0898,
-        wheelbase_m=0.7543,
-        sigma_right_wheel_radius_m=0.0002,
-        sigma_left_wheel_radius_m=0.0002,
-        sigma_wheelbase_m=0.0005,
-        model=ModelUncertainty(form=ModelForm.INCREMENT, xy=1e-6, heading=1e-6),
-    )
-
-
-def scaled(params: RobotParams, factor: float) -> RobotParams:
-    """Declared uncertainty with every standard uncertainty multiplied by ``factor``."""
-    model = dataclasses.replace(
-        params.model,
-        xy=params.model.xy * factor**2,
-        heading=params.model.heading * factor**2,
-    )
-    return params.with_uncertainty(sigma=params.sigma * factor, model=model)
+    return SEED_VEHICLE
 
 
 def fixes(t: list[float], poses: list[list[float]], sigma: float | None = None) -> Fixes:

@@ -6,7 +6,6 @@ Markdown, the --out report, directory search, parallel runs and bad logs.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -15,31 +14,19 @@ from typing import Any
 import numpy as np
 import pytest
 from click.testing import CliRunner, Result
+from vehicles import SEED_VEHICLE, scaled
 
 from odocov.cli.main import cli
 from odocov.cli.verify import find_logs, is_log_dir
-from odocov.params import ModelForm, ModelUncertainty, RobotParams, params_to_toml
+from odocov.params import params_to_toml
 from odocov.verify import LogFailure
 
-PARAMS = RobotParams(
-    counts_per_revolution=4000,
-    right_wheel_radius_m=0.0898,
-    left_wheel_radius_m=0.0898,
-    wheelbase_m=0.7543,
-    sigma_right_wheel_radius_m=0.0002,
-    sigma_left_wheel_radius_m=0.0002,
-    sigma_wheelbase_m=0.0005,
-    model=ModelUncertainty(form=ModelForm.INCREMENT, xy=1e-6, heading=1e-6),
-)
+PARAMS = SEED_VEHICLE
 RUNS = 12
 
 
 def scaled_toml(factor: float) -> str:
-    model = dataclasses.replace(
-        PARAMS.model, xy=PARAMS.model.xy * factor**2, heading=PARAMS.model.heading * factor**2
-    )
-    declared = PARAMS.with_uncertainty(sigma=PARAMS.sigma * factor, model=model)
-    return params_to_toml(declared, header=f"declared uncertainty x {factor}")
+    return params_to_toml(scaled(PARAMS, factor), header=f"declared uncertainty x {factor}")
 
 
 def run(*args: str | Path | int) -> Result:

@@ -6,21 +6,12 @@ import dataclasses
 
 import numpy as np
 import pytest
+from vehicles import SEED_VEHICLE, scaled
 
-from odocov.params import ModelForm, ModelUncertainty, RobotParams
 from odocov.simulate import parse_path, simulate_run
 from odocov.verify import LogFailure, VerifyResult, check_run, summarize
 
-PARAMS = RobotParams(
-    counts_per_revolution=4000,
-    right_wheel_radius_m=0.0898,
-    left_wheel_radius_m=0.0898,
-    wheelbase_m=0.7543,
-    sigma_right_wheel_radius_m=0.0002,
-    sigma_left_wheel_radius_m=0.0002,
-    sigma_wheelbase_m=0.0005,
-    model=ModelUncertainty(form=ModelForm.INCREMENT, xy=1e-6, heading=1e-6),
-)
+PARAMS = SEED_VEHICLE
 
 
 def make_result(
@@ -33,10 +24,7 @@ def make_result(
     fix_interval_s: float | None = None,
 ) -> VerifyResult:
     """``runs`` simulated runs checked with the declared uncertainty times ``factor``."""
-    model = dataclasses.replace(
-        PARAMS.model, xy=PARAMS.model.xy * factor**2, heading=PARAMS.model.heading * factor**2
-    )
-    declared = PARAMS.with_uncertainty(sigma=PARAMS.sigma * factor, model=model)
+    declared = scaled(PARAMS, factor)
     rng = np.random.default_rng(seed)
     segments = parse_path(path)
     checked = []
