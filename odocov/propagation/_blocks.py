@@ -45,14 +45,8 @@ class Block:
         self.n = n
         self.want = want
 
-    def running(
-        self, start: float, inc: FloatArray | float
-    ) -> tuple[FloatArray, float, FloatArray]:
+    def running(self, start: float, inc: FloatArray) -> tuple[FloatArray, float, FloatArray]:
         """(value before each step (n,), value after the block, values after the wanted steps)."""
-        if np.ndim(inc) == 0:  # a constant increment (usually a zero model term)
-            steps = np.arange(self.n, dtype=np.float64)
-            before = start + float(inc) * steps
-            return before, start + float(inc) * self.n, before[self.want] + float(inc)
         total = np.cumsum(inc)
         before = np.empty(self.n)
         before[0] = start

@@ -45,7 +45,7 @@ def model_noise(
     cos_h: Num,
     sin_h: Num,
     wheelbase_m: float,
-) -> tuple[Num | float, Num | float, Num | float, Num | float, Num | float, Num | float]:
+) -> tuple[Num, Num | float, Num | float, Num, Num | float, Num]:
     """Q_k, the model-uncertainty covariance added by one step (DESIGN §3).
 
     Args:
