@@ -13,16 +13,16 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from odocov._arrays import readonly_copy
 from odocov.errors import LogFormatError
 
 FloatArray = npt.NDArray[np.float64]
 
 
 def _frozen(a: npt.ArrayLike, shape_tail: tuple[int, ...] = ()) -> FloatArray:
-    arr = np.array(a, dtype=np.float64)  # always a copy: callers keep their arrays
+    arr = readonly_copy(a)  # always a copy: callers keep their arrays
     if arr.shape[1:] != shape_tail:
         raise ValueError(f"expected shape (N, {shape_tail}), got {arr.shape}")
-    arr.setflags(write=False)
     return arr
 
 

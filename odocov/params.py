@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from odocov._arrays import readonly_copy
 from odocov.errors import ParamsError
 
 #: Order of the systematic parameters everywhere: p = [RR, RL, b].
@@ -72,12 +73,6 @@ class ModelUncertainty:
         return self.xy == 0.0 and self.heading == 0.0
 
 
-def _readonly(a: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    arr = np.array(a, dtype=np.float64)
-    arr.setflags(write=False)
-    return arr
-
-
 @dataclass(frozen=True, eq=False)
 class RobotParams:
     """Kinematic parameters of a differential-drive vehicle and their uncertainty.
@@ -101,11 +96,11 @@ class RobotParams:
     sigma_right_wheel_radius_m: float = 0.0
     sigma_left_wheel_radius_m: float = 0.0
     sigma_wheelbase_m: float = 0.0
-    correlation: npt.NDArray[np.float64] = field(default_factory=lambda: _readonly(np.eye(3)))
+    correlation: npt.NDArray[np.float64] = field(default_factory=lambda: readonly_copy(np.eye(3)))
     model: ModelUncertainty = field(default_factory=ModelUncertainty)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "correlation", _readonly(self.correlation))
+        object.__setattr__(self, "correlation", readonly_copy(self.correlation))
         _validate(self)
 
     def _key(self) -> tuple[Any, ...]:

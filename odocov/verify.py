@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from odocov._arrays import readonly_copy
 from odocov.angles import wrap_angle
 from odocov.ellipse import Ellipse, chi2_quantile, confidence_ellipse
 from odocov.errors import LogFormatError
@@ -76,12 +77,6 @@ class Consistency(enum.Enum):
     CONSISTENT = "consistent"  # ANEES inside its two-sided chi-square bounds
     OVERCONFIDENT = "overconfident"  # above the upper bound: declared uncertainty too small
     CONSERVATIVE = "conservative"  # below the lower bound: declared uncertainty too large
-
-
-def _readonly(a: npt.ArrayLike) -> FloatArray:
-    arr: FloatArray = np.array(a, dtype=np.float64)
-    arr.setflags(write=False)
-    return arr
 
 
 def _check_probability(name: str, value: float) -> None:
@@ -348,14 +343,14 @@ def check_run(
     d2 = mahalanobis_squared(innovation[:, :2], s[:, :2, :2])
     d2_pose = mahalanobis_squared(innovation, s)
     series = FixSeries(
-        t_s=_readonly(fix_t[compared]),
-        odometry=_readonly(odo),
-        reference=_readonly(ref),
-        cov_odo=_readonly(cov_odo),
-        cov_fix=_readonly(cov_fix),
-        innovation=_readonly(innovation),
-        d2=_readonly(d2),
-        d2_pose=_readonly(d2_pose),
+        t_s=readonly_copy(fix_t[compared]),
+        odometry=readonly_copy(odo),
+        reference=readonly_copy(ref),
+        cov_odo=readonly_copy(cov_odo),
+        cov_fix=readonly_copy(cov_fix),
+        innovation=readonly_copy(innovation),
+        d2=readonly_copy(d2),
+        d2_pose=readonly_copy(d2_pose),
     )
     if result.track is not None:
         track_t, track_pose, track_cov = result.track_t_s, result.track.pose, result.track.cov
@@ -367,9 +362,9 @@ def check_run(
         confidence=confidence,
         start=result.start,
         fixes=series,
-        track_t_s=_readonly(track_t),
-        track_pose=_readonly(track_pose),
-        track_cov=_readonly(track_cov),
+        track_t_s=readonly_copy(track_t),
+        track_pose=readonly_copy(track_pose),
+        track_cov=readonly_copy(track_cov),
         notes=tuple(notes),
         index=index,
     )
