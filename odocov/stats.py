@@ -26,6 +26,7 @@ __all__ = [
     "binomial_sf",
     "chi2_cdf",
     "chi2_quantile",
+    "chi2_sf",
     "clopper_pearson",
 ]
 
@@ -93,6 +94,23 @@ def chi2_cdf(x: float, dof: int) -> float:
     if half < a + 1.0:
         return min(1.0, _gamma_series(a, half))
     return max(0.0, 1.0 - _gamma_fraction(a, half))
+
+
+def chi2_sf(x: float, dof: int) -> float:
+    """P(X >= x) for X ~ chi-square with ``dof`` degrees of freedom, accurate in the far tail
+    (the continued fraction gives Q directly, where 1 - chi2_cdf would round to 0)."""
+    if dof < 1:
+        raise ValueError(f"degrees of freedom must be at least 1, got {dof}")
+    if math.isnan(x):
+        return math.nan
+    if x <= 0.0:
+        return 1.0
+    if math.isinf(x):
+        return 0.0
+    a, half = 0.5 * dof, 0.5 * x
+    if half < a + 1.0:
+        return max(0.0, 1.0 - _gamma_series(a, half))
+    return min(1.0, _gamma_fraction(a, half))
 
 
 def _chi2_pdf(x: float, dof: int) -> float:

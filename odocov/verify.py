@@ -26,6 +26,7 @@ runs into a set. Reading a set of logs from disk in parallel is
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from collections.abc import Sequence
@@ -38,6 +39,7 @@ from odocov._arrays import readonly_copy
 from odocov.angles import wrap_angle
 from odocov.ellipse import Ellipse, confidence_ellipse
 from odocov.errors import LogFormatError
+from odocov.joint import RunBlock, StackedTest, run_block, stacked_test
 from odocov.log import Log
 from odocov.params import RobotParams
 from odocov.propagation import Integration, Method, default_integration
@@ -54,14 +56,17 @@ __all__ = [
     "FixSeries",
     "LogFailure",
     "RunCheck",
+    "SameRobot",
     "SetStatistics",
     "Verdict",
     "VerifyResult",
     "check_probability",
     "check_run",
     "mahalanobis_squared",
+    "same_robot_statistics",
     "set_statistics",
     "summarize",
+    "with_same_robot",
 ]
 
 #: Degrees of freedom of the seed's x-y test and of the full-pose test.
@@ -186,6 +191,10 @@ class FixSeries:
         innovation: (K, 3) fix - (odometry + mean_shift) (heading wrapped).
         d2: (K,) x-y squared Mahalanobis distances.
         d2_pose: (K,) full-pose squared Mahalanobis distances.
+        sensitivity: (K, 3, 3) A_k = d X_k / d [RR, RL, b] at the fixes (exact and sigma
+            methods; None for the seed's method), for the same-robot test.
+        random_cov: (K, 3, 3) P_k, the part of the covariance not due to the parameters
+            (exact and sigma methods; None for the seed's method).
     """
 
     t_s: FloatArray
@@ -197,6 +206,8 @@ class FixSeries:
     innovation: FloatArray
     d2: FloatArray
     d2_pose: FloatArray
+    sensitivity: FloatArray | None = None
+    random_cov: FloatArray | None = None
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
@@ -377,6 +388,8 @@ def check_run(
         innovation=readonly_copy(innovation),
         d2=readonly_copy(d2),
         d2_pose=readonly_copy(d2_pose),
+        sensitivity=result.at.sensitivity,
+        random_cov=result.at.random_cov,
     )
     if result.track is not None:
         track_t, track_pose, track_cov = result.track_t_s, result.track.pose, result.track.cov
@@ -526,6 +539,35 @@ def set_statistics(
 
 
 @dataclass(frozen=True)
+class SameRobot:
+    """The runs of one vehicle tested together (:mod:`odocov.joint`): ``--same-robot``.
+
+    The runs share one parameter error, so their innovations are correlated through
+    A_i C_p A_j^T; the stacked statistic of every run's endpoint x-y innovation is
+    chi-square with 2 R degrees of freedom (R runs) when the declared uncertainty is
+    right, and its one-sided test at alpha is the verdict. The full pose at the
+    endpoints and every compared fix are tested the same way and reported beside it.
+
+    Attributes:
+        endpoints: the stacked x-y endpoint innovations (the verdict).
+        endpoints_pose: the stacked endpoint innovations of every known axis.
+        every_fix: every compared fix of every run, every known axis.
+        consistency: where the endpoints' d2 lies against its two-sided bounds.
+        strict: whether any endpoint outside its own ellipse fails the set as well.
+        verdict: PASS or FAIL.
+        reasons: one line per reason for a FAIL.
+    """
+
+    endpoints: StackedTest
+    endpoints_pose: StackedTest
+    every_fix: StackedTest
+    consistency: Consistency
+    strict: bool
+    verdict: Verdict
+    reasons: tuple[str, ...]
+
+
+@dataclass(frozen=True)
 class VerifyResult:
     """Verification of a set of logs.
 
@@ -536,6 +578,8 @@ class VerifyResult:
         integration: the scheme of each step.
         confidence: p of the tests.
         statistics: the set statistics over ``runs``, None when there are none.
+        same_robot: the stacked test of the runs as one vehicle's (:func:`with_same_robot`),
+            None when the runs are taken as independent.
     """
 
     runs: tuple[RunCheck, ...]
@@ -544,11 +588,24 @@ class VerifyResult:
     integration: Integration
     confidence: float
     statistics: SetStatistics | None
+    same_robot: SameRobot | None = None
 
     @property
     def verdict(self) -> Verdict:
-        """The set's verdict; FAIL when no log could be checked."""
-        return Verdict.FAIL if self.statistics is None else self.statistics.verdict
+        """The set's verdict (the stacked test's for one vehicle); FAIL when no log could
+        be checked."""
+        if self.statistics is None:
+            return Verdict.FAIL
+        if self.same_robot is not None:
+            return self.same_robot.verdict
+        return self.statistics.verdict
+
+    @property
+    def reasons(self) -> tuple[str, ...]:
+        """One line per reason for a FAIL (empty on PASS)."""
+        if self.same_robot is not None:
+            return self.same_robot.reasons
+        return () if self.statistics is None else self.statistics.reasons
 
     @property
     def d2(self) -> FloatArray:
@@ -605,3 +662,99 @@ def summarize(
         confidence=confidence,
         statistics=statistics,
     )
+
+
+def _run_block(run: RunCheck, cov_params: FloatArray, fixes: slice, axes: int) -> RunBlock:
+    """The stacked block of a run: the chosen fixes, the known axes among the first ``axes``."""
+    f = run.fixes
+    if f.sensitivity is None or f.random_cov is None:
+        raise ValueError(
+            f"{run.source}: checked with the {run.method.value} method, which carries no"
+            " sensitivities A_k; the same-robot test needs the exact or sigma method"
+        )
+    a, p = f.sensitivity[fixes], f.random_cov[fixes]
+    # A fix's own block: C_odo + C_fix without the parameter part, which the stacked model
+    # carries for all runs at once (for sigma points, their second-order part stays here).
+    own = f.cov_odo[fixes] + f.cov_fix[fixes] - a @ cov_params @ np.swapaxes(a, 1, 2) - p
+    known = np.isfinite(f.reference[fixes]) & (np.arange(3) < axes)
+    return run_block(f.odometry[fixes, :2], f.innovation[fixes], a, p, own, known)
+
+
+def same_robot_statistics(
+    runs: Sequence[RunCheck],
+    cov_params: npt.ArrayLike,
+    *,
+    alpha: float = 0.05,
+    strict: bool = False,
+) -> SameRobot:
+    """The stacked tests of runs that share one parameter error (one vehicle).
+
+    Args:
+        runs: runs checked with the exact or sigma method.
+        cov_params: (3, 3) C_p the runs were checked with (``RobotParams.cov_params``).
+        alpha: significance level of the tests and of the two-sided bounds.
+        strict: fail as well when any endpoint is outside its own ellipse.
+
+    Raises:
+        ValueError: no runs, a run checked with the seed's method, or alpha outside (0, 1).
+    """
+    check_probability("alpha", alpha)
+    if not runs:
+        raise ValueError("the same-robot test needs at least one run")
+    c = np.asarray(cov_params, dtype=np.float64)
+    end, every = slice(-1, None), slice(None)
+    tests = [
+        stacked_test([_run_block(r, c, end, DOF_XY) for r in runs], c, alpha),
+        stacked_test([_run_block(r, c, end, DOF_POSE) for r in runs], c, alpha),
+        stacked_test([_run_block(r, c, every, DOF_POSE) for r in runs], c, alpha),
+    ]
+    test = tests[0]
+    if test.d2 > test.upper:
+        consistency = Consistency.OVERCONFIDENT
+    elif test.d2 < test.lower:
+        consistency = Consistency.CONSERVATIVE
+    else:
+        consistency = Consistency.CONSISTENT
+    reasons = []
+    if test.rejected:
+        reasons.append(
+            f"the stacked test of the {test.runs} runs as one vehicle's rejects the declared"
+            f" uncertainty: d2 = {test.d2:.4g} on {test.dof} degrees of freedom, p ="
+            f" {test.p_value:.3g} < alpha = {alpha:g}"
+        )
+    outside = sum(not r.inside for r in runs)
+    if strict and outside:
+        confidence = runs[0].confidence
+        reasons.append(
+            f"--strict: {outside} of {len(runs)} endpoints outside their"
+            f" {100 * confidence:g} % ellipses"
+        )
+    return SameRobot(
+        endpoints=tests[0],
+        endpoints_pose=tests[1],
+        every_fix=tests[2],
+        consistency=consistency,
+        strict=strict,
+        verdict=Verdict.FAIL if reasons else Verdict.PASS,
+        reasons=tuple(reasons),
+    )
+
+
+def with_same_robot(result: VerifyResult, params: RobotParams) -> VerifyResult:
+    """The verification of runs of one vehicle: ``result`` with its stacked test added.
+
+    The verdict becomes the stacked test's (:func:`same_robot_statistics`, at the set's
+    alpha and strictness); the set statistics stay as they were, for independent runs.
+
+    Args:
+        result: the runs, checked with ``params`` by the exact or sigma method.
+        params: the params they were checked with (C_p of the shared parameter error).
+
+    Raises:
+        ValueError: a run was checked with the seed's method.
+    """
+    s = result.statistics
+    if s is None:
+        return result
+    same = same_robot_statistics(result.runs, params.cov_params, alpha=s.alpha, strict=s.strict)
+    return dataclasses.replace(result, same_robot=same)

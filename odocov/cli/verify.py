@@ -30,6 +30,7 @@ from odocov.cli.options import (
     params_option,
     progress_bar,
 )
+from odocov.errors import OdocovError
 from odocov.io import MissingLog, ReadOptions, find_logs
 from odocov.params import load_params
 from odocov.propagation import Integration, Method
@@ -37,7 +38,7 @@ from odocov.report.document import verify_document
 from odocov.report.files import plan_outputs
 from odocov.report.text import linearisation_notes, method_notes, printable, verify_summary
 from odocov.runner import verify_paths
-from odocov.verify import Verdict
+from odocov.verify import Verdict, with_same_robot
 
 #: Poses kept per run for the path figure.
 TRACK_POINTS = 300
@@ -53,6 +54,12 @@ OUT_FILES = ("report.html", "report.json", "path.png", "endpoints.png", "d2.png"
 @confidence_option
 @alpha_option
 @click.option("--strict", is_flag=True, help="Fail when any endpoint is outside its ellipse.")
+@click.option(
+    "--same-robot",
+    is_flag=True,
+    help="The logs are runs of one vehicle: test them together with the cross-run covariance of"
+    " their shared parameter error (stacked chi-square); its test is the verdict.",
+)
 @json_option
 @file_option(
     "--junit", "junit_path", "Write a JUnit XML report (one test case per log) to this file."
@@ -88,6 +95,7 @@ def verify(
     confidence: float,
     alpha: float,
     strict: bool,
+    same_robot: bool,
     json_path: Path | None,
     junit_path: Path | None,
     markdown_path: Path | None,
@@ -103,13 +111,20 @@ def verify(
     C_odo + C_fix). A run passes when its endpoint is inside the --confidence
     ellipse. A set of runs passes unless a one-sided binomial test finds more than
     1 - p of them outside (at --alpha); ANEES is reported against its chi-square
-    bounds (overconfident or conservative). LOG is a log or a directory searched
-    for logs.
+    bounds (overconfident or conservative). With --same-robot the runs are one
+    vehicle's: they share one parameter error, and the stacked chi-square test of all
+    endpoints with the cross-run covariance is the verdict. LOG is a log or a
+    directory searched for logs.
 
     Exit codes: 0 pass, 1 fail, 2 bad usage or a log that could not be read,
     130 interrupted, 143 terminated. With --json - the JSON is the only output on
     standard output.
     """
+    if same_robot and method is Method.PAPER:
+        raise OdocovError(
+            "--same-robot needs the sensitivities A_k of the exact or sigma method; the seed's"
+            " method (--method paper) has none"
+        )
     params = load_params(params_path)
     found = find_logs(logs)
     plan = plan_outputs(
@@ -134,6 +149,8 @@ def verify(
             on_progress=on_progress,
             debug=debugging(),
         )
+    if same_robot:
+        result = with_same_robot(result, params)
     for bad in result.failures:
         click.echo(printable(f"odocov: error: {bad.message}"), err=True)
     notes = [

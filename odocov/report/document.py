@@ -23,11 +23,12 @@ import numpy as np
 
 from odocov import __version__
 from odocov.ellipse import Ellipse, confidence_ellipse
+from odocov.joint import StackedTest
 from odocov.propagation import Method
 from odocov.propagation.sigma import Linearisation
 from odocov.replay import Replay, Start
 from odocov.stats import chi2_quantile
-from odocov.verify import DOF_POSE, DOF_XY, FixCheck, RunCheck, VerifyResult
+from odocov.verify import DOF_POSE, DOF_XY, FixCheck, RunCheck, SameRobot, VerifyResult
 
 __all__ = [
     "clean",
@@ -35,6 +36,8 @@ __all__ = [
     "linearisation_document",
     "replay_document",
     "run_document",
+    "same_robot_document",
+    "stacked_document",
     "verify_document",
 ]
 
@@ -176,6 +179,40 @@ def run_document(run: RunCheck) -> dict[str, Any]:
     }
 
 
+def stacked_document(test: StackedTest) -> dict[str, Any]:
+    """A stacked chi-square test (:class:`odocov.joint.StackedTest`) as JSON."""
+    return {
+        "d2": test.d2,
+        "dof": test.dof,
+        "runs": test.runs,
+        "p_value": test.p_value,
+        "rejected": test.rejected,
+        "lower": test.lower,
+        "upper": test.upper,
+    }
+
+
+#: What the ``same_robot`` block of verify's JSON tests, in words.
+SAME_ROBOT_TEST = (
+    "the runs as one vehicle's: stacked chi-square of every run's endpoint x-y innovation,"
+    " with the cross-run covariance A_i C_p A_j^T of their shared parameter error"
+)
+
+
+def same_robot_document(same: SameRobot) -> dict[str, Any]:
+    """The ``same_robot`` block: the stacked tests of one vehicle's runs and their verdict."""
+    return {
+        "test": SAME_ROBOT_TEST,
+        "verdict": same.verdict.value,
+        "endpoints": stacked_document(same.endpoints),
+        "consistency": same.consistency.value,
+        "endpoints_pose": stacked_document(same.endpoints_pose),
+        "every_fix": stacked_document(same.every_fix),
+        "strict": same.strict,
+        "reasons": list(same.reasons),
+    }
+
+
 def verify_document(result: VerifyResult, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The verify JSON: the fixed keys first, then statistics, errors and ``extra``.
 
@@ -224,7 +261,10 @@ def verify_document(result: VerifyResult, extra: Mapping[str, Any] | None = None
                     "consistency": s.consistency.value,
                 },
                 "pose_inside": sum(r.endpoint.inside_pose for r in result.runs),
-                "reasons": list(s.reasons),
+                "reasons": list(result.reasons),
+                "same_robot": (
+                    None if result.same_robot is None else same_robot_document(result.same_robot)
+                ),
             }
         )
     if extra:

@@ -19,6 +19,7 @@ from odocov.report.text import (
     percent,
     printable,
     run_state,
+    same_robot_lines,
     statistics_lines,
 )
 from odocov.verify import RunCheck, Verdict, VerifyResult
@@ -134,11 +135,14 @@ def html_report(
         ]
         parts.append("<table>")
         parts += [f"<tr><th>{_e(k)}</th><td>{_e(v)}</td></tr>" for k, v in rows]
-        parts += [f'<tr><td colspan="2">{_e(line)}</td></tr>' for line in statistics_lines(s)]
+        lines = statistics_lines(s)
+        if result.same_robot is not None:
+            lines += same_robot_lines(result.same_robot)
+        parts += [f'<tr><td colspan="2">{_e(line)}</td></tr>' for line in lines]
         parts.append("</table>")
-        if s.reasons:
+        if result.reasons:
             parts.append("<p><strong>Why it fails:</strong></p><ul>")
-            parts += [f"<li>{_e(r)}</li>" for r in s.reasons]
+            parts += [f"<li>{_e(r)}</li>" for r in result.reasons]
             parts.append("</ul>")
         parts.append(
             "<p>A run is inside when its endpoint innovation e = fix − odometry satisfies"
@@ -148,6 +152,16 @@ def html_report(
             " mean endpoint d²; below its lower bound the declared uncertainty is too large"
             " (conservative), above its upper bound too small (overconfident).</p>"
         )
+        if result.same_robot is not None:
+            parts.append(
+                "<p>The runs are tested as one vehicle's (<code>--same-robot</code>): they share"
+                " one parameter error ε, so their innovations are correlated,"
+                " Cov(e<sub>i</sub>, e<sub>j</sub>) = A<sub>i</sub> C<sub>p</sub>"
+                " A<sub>j</sub>ᵀ. The stacked statistic eᵀ Σ⁻¹ e of all endpoint innovations"
+                " is χ² with 2 degrees of freedom per run when the declared uncertainty is"
+                " right, and its one-sided test at α is the verdict; the binomial test and"
+                " ANEES above assume independent runs (a fleet).</p>"
+            )
 
     if figures or missing:
         parts.append("<h2>Figures</h2>")

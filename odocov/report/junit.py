@@ -24,6 +24,7 @@ from odocov.report.text import (
     percent,
     printable,
     run_counts_as_failure,
+    same_robot_lines,
     statistics_lines,
 )
 from odocov.verify import Verdict, VerifyResult
@@ -91,6 +92,16 @@ def junit_xml(result: VerifyResult, properties: Mapping[str, str] | None = None)
                 "anees_consistency": s.consistency.value,
             }
         )
+    if result.same_robot is not None:
+        joint = result.same_robot.endpoints
+        suite_props.update(
+            {
+                "same_robot": "true",
+                "same_robot_d2": _number(joint.d2),
+                "same_robot_dof": str(joint.dof),
+                "same_robot_p_value": _number(joint.p_value),
+            }
+        )
     suite_props.update(properties or {})
     _properties(suite, suite_props)
 
@@ -150,9 +161,12 @@ def junit_xml(result: VerifyResult, properties: Mapping[str, str] | None = None)
             },
         )
         lines = statistics_lines(s)
+        if result.same_robot is not None:
+            lines += same_robot_lines(result.same_robot)
         if result.verdict is Verdict.FAIL:
-            failure = ET.SubElement(case, "failure", message="; ".join(s.reasons), type="set")
-            failure.text = "\n".join([*s.reasons, *lines])
+            reasons = result.reasons
+            failure = ET.SubElement(case, "failure", message="; ".join(reasons), type="set")
+            failure.text = "\n".join([*reasons, *lines])
         else:
             ET.SubElement(case, "system-out").text = "\n".join(lines)
 

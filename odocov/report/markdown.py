@@ -17,6 +17,7 @@ from odocov.report.text import (
     percent,
     printable,
     run_state,
+    stacked_line,
     statistics_lines,
 )
 from odocov.verify import Consistency, RunCheck, Verdict, VerifyResult
@@ -114,13 +115,33 @@ def markdown_summary(
                 str(sum(r.endpoint.inside_pose for r in result.runs)),
             ),
         ]
+        same = result.same_robot
+        if same is not None:
+            t = same.endpoints
+            rows += [
+                (
+                    "one vehicle (--same-robot): endpoints stacked, x–y",
+                    f"{stacked_line(t)} (α = {t.alpha:g}): "
+                    + ("rejected" if t.rejected else "not rejected")
+                    + f", **{same.consistency.value}** — the verdict",
+                ),
+                ("one vehicle: endpoints stacked, full pose", stacked_line(same.endpoints_pose)),
+                ("one vehicle: every fix stacked", stacked_line(same.every_fix)),
+            ]
         if s.strict:
             rows.append(("strict", "any endpoint outside fails"))
         out += ["| | |", "|---|---|"]
         out += [f"| {_cell(k)} | {v} |" for k, v in rows]
         out.append("")
-        if s.reasons:
-            out += ["**Why it fails**", ""] + [f"- {_cell(r)}" for r in s.reasons] + [""]
+        if same is not None:
+            out += [
+                "The runs are tested as one vehicle's: they share one parameter error, so the"
+                " verdict is the stacked test's; the binomial test and ANEES assume independent"
+                " runs (a fleet).",
+                "",
+            ]
+        if result.reasons:
+            out += ["**Why it fails**", ""] + [f"- {_cell(r)}" for r in result.reasons] + [""]
         elif s.consistency is not Consistency.CONSISTENT:
             out += [f"Note: {statistics_lines(s)[-1]}.", ""]
 

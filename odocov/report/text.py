@@ -16,11 +16,12 @@ import numpy as np
 import numpy.typing as npt
 
 from odocov.ellipse import chi2_quantile
+from odocov.joint import StackedTest
 from odocov.params import RobotParams
 from odocov.propagation import Method
 from odocov.propagation.sigma import HEADING_SIGMA_LIMIT_RAD, Linearisation
 from odocov.stats import binomial_sf
-from odocov.verify import DOF_XY, RunCheck, SetStatistics, Verdict, VerifyResult
+from odocov.verify import DOF_XY, RunCheck, SameRobot, SetStatistics, Verdict, VerifyResult
 
 __all__ = [
     "LIST_RUNS",
@@ -37,6 +38,8 @@ __all__ = [
     "replay_summary",
     "run_counts_as_failure",
     "run_state",
+    "same_robot_lines",
+    "stacked_line",
     "statistics_lines",
     "verify_summary",
 ]
@@ -138,6 +141,28 @@ def statistics_lines(s: SetStatistics) -> list[str]:
         f" {a_lo:.3g} to {a_hi:.3g}): {s.consistency.value}"
     )
     return lines
+
+
+def stacked_line(test: StackedTest) -> str:
+    """A stacked chi-square test in one phrase: ``d2 = 34.9 on 20 dof, p = 0.0208``."""
+    d2 = "inf" if not math.isfinite(test.d2) else f"{test.d2:.4g}"
+    return f"d2 = {d2} on {test.dof} dof, p = {test.p_value:.3g}"
+
+
+def same_robot_lines(same: SameRobot) -> list[str]:
+    """The stacked tests of one vehicle's runs (``--same-robot``) as a few lines for people."""
+    t = same.endpoints
+    verdict = "rejected" if t.rejected else "not rejected"
+    return [
+        f"one vehicle (--same-robot): the {t.runs} endpoints (x–y) stacked with the"
+        f" cross-run covariance of their shared parameter error: {stacked_line(t)}"
+        f" ({percent(1 - t.alpha)} bounds {t.lower:.4g} to {t.upper:.4g}; alpha {t.alpha:g}):"
+        f" {same.consistency.value}, {verdict}",
+        f"full pose at the endpoints: {stacked_line(same.endpoints_pose)}; every fix:"
+        f" {stacked_line(same.every_fix)}",
+        "the verdict is the stacked test's; the binomial test and ANEES assume independent"
+        " runs (a fleet)",
+    ]
 
 
 def pose_line(result: VerifyResult) -> str:
@@ -300,7 +325,11 @@ def verify_summary(
         lines.append(f"set      {stats_lines[0]}")
         lines += [f"         {line}" for line in stats_lines[1:]]
         lines.append(f"         {pose_line(result)}")
-        lines += [f"fails    {reason}" for reason in result.statistics.reasons]
+        if result.same_robot is not None:
+            same = same_robot_lines(result.same_robot)
+            lines.append(f"same     {same[0]}")
+            lines += [f"         {line}" for line in same[1:]]
+        lines += [f"fails    {reason}" for reason in result.reasons]
     lines.append(f"verdict  {result.verdict.value.upper()}")
     if result.failures:
         lines.append(f"errors   {len(result.failures)} log(s) could not be verified (exit code 2)")
