@@ -38,6 +38,10 @@ from odocov.errors import OdocovError
 #: is the first line of the command's docstring (a test keeps them equal), kept here so
 #: that listing the commands does not import them.
 COMMANDS = {
+    "calibrate": (
+        "odocov.cli.calibrate",
+        "Fit the model uncertainty and the wheel radii and wheelbase to runs with reference fixes.",
+    ),
     "info": ("odocov.cli.info", "Show the topics of LOG and which ones odocov would read."),
     "replay": (
         "odocov.cli.replay",

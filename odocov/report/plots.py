@@ -5,7 +5,10 @@
   in millimetres and whitened (seed Figs. 11 and 13);
 - :func:`d2_png`: the endpoint d2 of all runs against the chi-square distribution;
 - :func:`track_png`: one replayed track with its ellipses (``odocov replay --out``;
-  :func:`replay_png` draws it for a :class:`~odocov.replay.Replay`).
+  :func:`replay_png` draws it for a :class:`~odocov.replay.Replay`);
+- for ``odocov calibrate --report``: :func:`d2_change_png` (each run's d2 before and
+  after), :func:`profile_png` (the profile likelihood of the model variances) and
+  :func:`umbmark_png` (the return errors of the squares, Borenstein & Feng 1996).
 
 matplotlib is imported inside the functions (it is slow to import and only reports
 need it), figures are built on an Agg canvas without pyplot (no global state), and
@@ -29,6 +32,7 @@ import numpy.typing as npt
 from odocov.ellipse import chi2_quantile, confidence_ellipse
 from odocov.replay import Replay
 from odocov.report.text import percent, printable
+from odocov.umbmark import Umbmark
 from odocov.verify import DOF_XY, RunCheck
 
 if TYPE_CHECKING:
@@ -37,7 +41,16 @@ if TYPE_CHECKING:
 
 FloatArray = npt.NDArray[np.float64]
 
-__all__ = ["d2_png", "endpoints_png", "path_png", "replay_png", "track_png"]
+__all__ = [
+    "d2_change_png",
+    "d2_png",
+    "endpoints_png",
+    "path_png",
+    "profile_png",
+    "replay_png",
+    "track_png",
+    "umbmark_png",
+]
 
 #: Colours (matplotlib's tab palette): inside, outside, ellipses, other runs.
 INSIDE = "tab:blue"
@@ -322,14 +335,20 @@ def _limit(pts: FloatArray, floor: float) -> float:
     return max(floor, 1.1 * spread, 1e-12)
 
 
-def endpoints_png(runs: Sequence[RunCheck], *, max_ellipses: int = 100, dpi: int = 120) -> bytes:
+def endpoints_png(
+    runs: Sequence[RunCheck],
+    *,
+    max_ellipses: int = 100,
+    dpi: int = 120,
+    heading: str | None = None,
+) -> bytes:
     """Endpoint innovations of all runs against their ellipses (seed Figs. 11 and 13).
 
     Left: e_xy = fix - odometry in millimetres with each run's confidence ellipse of
     C_odo + C_fix (thin; at most ``max_ellipses``) and, for several runs, the
     ellipse of their mean test covariance. Right: the whitened innovations
     S^-1/2 e_xy against the circle of radius sqrt(chi2_2(p)), comparable across runs
-    of different paths.
+    of different paths. ``heading`` is a line above both (e.g. which params).
 
     Raises:
         ValueError: no runs.
@@ -345,7 +364,11 @@ def endpoints_png(runs: Sequence[RunCheck], *, max_ellipses: int = 100, dpi: int
     inside = np.array([f.inside for f in ends], dtype=bool)
     n = len(runs)
 
-    fig = _figure(11.5, 5.4, left=0.07, right=0.985, wspace=0.2)
+    fig = _figure(
+        11.5, 5.4, left=0.07, right=0.985, wspace=0.2, top=0.93 if heading is None else 0.88
+    )
+    if heading is not None:
+        fig.suptitle(heading, fontsize="medium")
     ax_mm, ax_w = fig.subplots(1, 2)
     chosen = _spread(n, max_ellipses)
     outlines = [1e3 * _ellipse_points(s_xy[i], confidence) for i in chosen]
@@ -543,4 +566,279 @@ def d2_png(runs: Sequence[RunCheck], *, alpha: float = 0.05, dpi: int = 120) -> 
         )
     ax_pdf.grid(True, lw=0.3, alpha=0.5)
     ax_pdf.legend(loc="upper right", fontsize="small", framealpha=0.85)
+    return _png(fig, dpi)
+
+
+# --- odocov calibrate ----------------------------------------------------------------
+
+
+def d2_change_png(
+    before: Sequence[RunCheck], after: Sequence[RunCheck], *, alpha: float = 0.05, dpi: int = 120
+) -> bytes:
+    """Each run's endpoint d2 before and after calibration, and their distributions.
+
+    Left: the d2 of every run with the input params (grey) and with the calibrated
+    params (blue inside, red outside its ellipse), joined by a line, against the limit
+    chi2_2(p), on a logarithmic axis. Right: the empirical CDFs of both against the chi2_2
+    CDF with the DKW band for n runs.
+
+    Args:
+        before: the runs checked with the input params.
+        after: the same runs, in the same order, checked with the calibrated params.
+        alpha: 1 - the confidence of the DKW band.
+        dpi: resolution of the PNG.
+
+    Raises:
+        ValueError: no runs, or the two lists differ in length.
+    """
+    from matplotlib.ticker import MaxNLocator
+
+    if not before or len(before) != len(after):
+        raise ValueError("before and after need the same runs, at least one")
+    confidence = before[0].confidence
+    threshold = chi2_quantile(confidence, DOF_XY)
+    d2_in = np.array([r.d2 for r in before], dtype=np.float64)
+    d2_out = np.array([r.d2 for r in after], dtype=np.float64)
+    n = d2_in.shape[0]
+    both = np.concatenate((d2_in, d2_out))
+    finite = both[np.isfinite(both) & (both > 0)]
+    lo = min(1e-2, float(finite.min()) * 0.5) if finite.size else 1e-2
+    hi = max(threshold * 3.0, float(finite.max()) * 2.0 if finite.size else 0.0)
+
+    fig = _figure(11.5, 4.8, left=0.065, right=0.985, bottom=0.12, top=0.9, wspace=0.18)
+    ax_runs, ax_cdf = fig.subplots(1, 2)
+    x = np.arange(1, n + 1)
+    shown_in = np.clip(np.nan_to_num(d2_in, posinf=hi), lo, hi)
+    shown_out = np.clip(np.nan_to_num(d2_out, posinf=hi), lo, hi)
+    ax_runs.vlines(
+        x,
+        np.minimum(shown_in, shown_out),
+        np.maximum(shown_in, shown_out),
+        colors=OTHERS,
+        linewidths=0.8,
+        alpha=0.7,
+        zorder=1,
+    )
+    size = 30.0 if n <= 30 else (14.0 if n <= 200 else 6.0)
+    inside_in = int(np.count_nonzero(d2_in <= threshold))
+    ax_runs.scatter(
+        x,
+        shown_in,
+        s=size,
+        facecolors="none",
+        edgecolors="0.35",
+        zorder=2,
+        label=f"input params: {inside_in} of {n} inside",
+    )
+    inside = d2_out <= threshold
+    for mask, colour, marker, word in (
+        (inside, INSIDE, "o", "inside"),
+        (~inside, OUTSIDE, "X", "outside"),
+    ):
+        if np.any(mask):
+            ax_runs.scatter(
+                x[mask],
+                shown_out[mask],
+                s=size,
+                c=colour,
+                marker=marker,
+                linewidths=0,
+                zorder=3,
+                label=f"calibrated params: {int(mask.sum())} of {n} {word}",
+            )
+    ax_runs.axhline(
+        threshold,
+        color=OUTSIDE,
+        ls=":",
+        lw=1.2,
+        label=f"limit χ²₂({confidence:g}) = {threshold:.3f}",
+    )
+    ax_runs.set_yscale("log")
+    ax_runs.set_ylim(lo, hi)
+    ax_runs.set_xlim(0.3, n + 0.7)
+    ax_runs.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax_runs.set_xlabel("run (input order)")
+    ax_runs.set_ylabel("endpoint d² (x–y) [1]")
+    ax_runs.set_title("Endpoint d² of each run, before and after")
+    ax_runs.grid(True, axis="y", lw=0.3, alpha=0.5)
+    ax_runs.legend(loc="upper left", fontsize="small", framealpha=0.85)
+
+    grid = np.geomspace(lo, hi, 400)
+    ax_cdf.plot(grid, _chi2_2_cdf(grid), color="k", lw=1.4, label="χ²₂ CDF", zorder=2)
+    if n > 1:
+        eps = math.sqrt(math.log(2.0 / alpha) / (2.0 * n))
+        ax_cdf.fill_between(
+            grid,
+            np.clip(_chi2_2_cdf(grid) - eps, 0, 1),
+            np.clip(_chi2_2_cdf(grid) + eps, 0, 1),
+            color="k",
+            alpha=0.1,
+            lw=0,
+            label=f"{percent(1 - alpha)} band for {n} runs (DKW)",
+        )
+    for values, colour, style, label in (
+        (d2_in, "0.35", "--", "input params"),
+        (d2_out, INSIDE, "-", "calibrated params"),
+    ):
+        xs, fs = _ecdf(values)
+        ax_cdf.step(
+            np.maximum(np.concatenate(([lo], xs, [hi])), lo),
+            np.concatenate(([0.0], fs, [fs[-1] if fs.size else 0.0])),
+            where="post",
+            color=colour,
+            ls=style,
+            lw=1.6,
+            label=label,
+            zorder=3,
+        )
+    ax_cdf.axvline(threshold, color=OUTSIDE, ls=":", lw=1.2)
+    ax_cdf.set_xscale("log")
+    ax_cdf.set_xlim(lo, hi)
+    ax_cdf.set_ylim(0.0, 1.02)
+    ax_cdf.set_xlabel("endpoint d² (x–y) [1]")
+    ax_cdf.set_ylabel("fraction of runs with d² ≤ value")
+    ax_cdf.set_title("Empirical CDF against χ² with 2 dof")
+    ax_cdf.grid(True, lw=0.3, alpha=0.5)
+    ax_cdf.legend(loc="upper left", fontsize="small", framealpha=0.85)
+    fig.suptitle(
+        "The calibration runs themselves (in-sample): held-out runs tell the coverage",
+        fontsize="medium",
+    )
+    return _png(fig, dpi)
+
+
+def profile_png(
+    curves: Sequence[tuple[str, FloatArray, float, float, float, float]],
+    *,
+    confidence: float = 0.95,
+    dpi: int = 120,
+) -> bytes:
+    """The profile likelihood of each model variance, with its estimate and interval.
+
+    Args:
+        curves: per variance (axis label, (2, P) values and deviances 2 (l_max - l_p),
+            estimate, interval lower and upper end, the input's value).
+        confidence: of the intervals (the deviance limit chi2_1(confidence)).
+        dpi: resolution of the PNG.
+
+    Raises:
+        ValueError: no curves.
+    """
+    if not curves:
+        raise ValueError("no profile to draw")
+    limit = chi2_quantile(confidence, 1)
+    fig = _figure(
+        5.2 * len(curves),
+        4.4,
+        left=0.1 / len(curves) + 0.02,
+        right=0.985,
+        bottom=0.14,
+        top=0.86,
+        wspace=0.25,
+    )
+    axes = fig.subplots(1, len(curves), squeeze=False)[0]
+    for ax, (label, profile, value, lower, upper, prior) in zip(axes, curves, strict=True):
+        t, dev = profile
+        top = max(2.5 * limit, 1.0)
+        ax.plot(t, np.minimum(dev, top * 1.1), color=INSIDE, lw=1.6, label="profile deviance")
+        ax.axhline(limit, color=OUTSIDE, ls=":", lw=1.2, label=f"χ²₁({confidence:g}) = {limit:.2f}")
+        ax.axvline(value, color="k", lw=1.2, label=f"estimate {value:.3g}")
+        ends = [v for v in (lower, upper) if math.isfinite(v)]
+        for i, v in enumerate(ends):
+            ax.axvline(
+                v,
+                color=OUTSIDE,
+                ls="--",
+                lw=1.0,
+                label=f"{percent(confidence)} interval" if i == 0 else None,
+            )
+        if math.isfinite(prior):
+            ax.axvline(prior, color=OTHERS, ls="-.", lw=1.2, label=f"input {prior:.3g}")
+        ax.set_ylim(0.0, top)
+        ax.set_xlim(float(t[0]), float(t[-1]))
+        ax.set_xlabel(label)
+        ax.set_ylabel("2 (max log L − profile log L) [1]")
+        upper_text = f"{upper:.2g}" if math.isfinite(upper) else "∞"
+        name = label.split(":", 1)[0]
+        ax.set_title(
+            f"{name} = {value:.3g}, {percent(confidence)} interval {lower:.2g} to {upper_text}",
+            fontsize="medium",
+        )
+        ax.grid(True, lw=0.3, alpha=0.5)
+        ax.legend(loc="upper center", fontsize="small", framealpha=0.85)
+    fig.suptitle("Model variances: profile likelihood of the stacked runs", fontsize="medium")
+    return _png(fig, dpi)
+
+
+def umbmark_png(before: Umbmark, after: Umbmark | None = None, *, dpi: int = 120) -> bytes:
+    """UMBmark: the return errors of the squares driven each way, and their centres of gravity.
+
+    Errors are reference minus odometry at the end of each square, in the start frame (x
+    along the start heading), in millimetres; with ``after``, the same squares' errors with
+    the calibrated params are drawn hollow beside them.
+    """
+    fig = _figure(7.2, 6.4, left=0.13, right=0.97, bottom=0.1, top=0.9)
+    ax = fig.add_subplot()
+    styles = (("clockwise", "tab:purple", "s"), ("counter-clockwise", "tab:green", "o"))
+    for summary, filled, stage in ((before, True, "input params"), (after, False, "calibrated")):
+        if summary is None:
+            continue
+        groups = (
+            (summary.clockwise, summary.centre_cw),
+            (summary.counter_clockwise, summary.centre_ccw),
+        )
+        for (name, colour, marker), (squares, centre) in zip(styles, groups, strict=True):
+            if not squares:
+                continue
+            e = 1e3 * np.array([s.error for s in squares])
+            ax.scatter(
+                e[:, 0],
+                e[:, 1],
+                s=36,
+                marker=marker,
+                alpha=0.8 if filled else 0.9,
+                facecolors=colour if filled else "none",
+                edgecolors=colour,
+                label=f"{name}, {stage} ({len(squares)})",
+                zorder=3,
+            )
+            if centre is not None:
+                c = 1e3 * np.asarray(centre)
+                ax.plot(
+                    c[0],
+                    c[1],
+                    marker="P",
+                    ms=13 if filled else 10,
+                    mew=1.2,
+                    mfc=colour if filled else "white",
+                    mec="k" if filled else colour,
+                    ls="none",
+                    zorder=4,
+                )
+    centres = "centres of gravity" + (", input params" if after is not None else "")
+    ax.plot([], [], marker="P", ms=10, mfc="0.6", mec="k", ls="none", label=centres)
+    if after is not None:
+        ax.plot(
+            [],
+            [],
+            marker="P",
+            ms=9,
+            mfc="white",
+            mec="0.4",
+            ls="none",
+            label="centres of gravity, calibrated",
+        )
+    ax.axhline(0.0, color="0.3", lw=0.5)
+    ax.axvline(0.0, color="0.3", lw=0.5)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.margins(0.15)
+    ax.set_xlabel("ε_x = x_ref − x_odo, along the start heading [mm]")
+    ax.set_ylabel("ε_y = y_ref − y_odo, to its left [mm]")
+    title = f"UMBmark: return errors of {before.side_m:.2f} m squares"
+    title += f"\nE_max,syst = {1e3 * before.e_max_syst_m:.3g} mm with the input params"
+    if after is not None:
+        title += f", {1e3 * after.e_max_syst_m:.3g} mm calibrated"
+    ax.set_title(title, fontsize="medium")
+    ax.grid(True, lw=0.4, alpha=0.6)
+    ax.legend(loc="best", fontsize="small", framealpha=0.85)
     return _png(fig, dpi)
