@@ -823,13 +823,23 @@ def _fit_model(
 
 
 def _profile_curve(
-    stacked: _Stacked, theta: FloatArray, ll: float, j: int, lower: float, upper: float, points: int
+    stacked: _Stacked,
+    theta: FloatArray,
+    ll: float,
+    j: int,
+    interval: tuple[float, float],
+    prior: float,
+    points: int,
 ) -> FloatArray:
     """(2, P): variances from 0 (or half the lower end) to 1.5 times the upper end of the
-    interval, and the profile deviance 2 (l_max - l_p) at each."""
+    interval, widened to take in the input's value when it lies within three times the
+    upper end, and the profile deviance 2 (l_max - l_p) at each."""
+    lower, upper = interval
     t_hat = float(theta[j])
     top = 1.5 * upper if math.isfinite(upper) else 3.0 * max(t_hat, 1e-12)
     bottom = 0.0 if lower <= 0.0 or not math.isfinite(lower) else 0.5 * lower
+    if 0.0 < prior <= 2.0 * top:
+        bottom, top = min(bottom, 0.8 * prior), max(top, 1.2 * prior)
     grid = np.unique(np.append(np.linspace(bottom, top, points), t_hat))
     deviance = _profile(stacked, theta, ll, j)
     return np.array([grid, [max(deviance(float(t)), 0.0) for t in grid]])
@@ -857,7 +867,9 @@ def _model_result(
                 scale = 1.0 / math.sqrt(info[j, j])
             lower, upper = _profile_interval(stacked, theta, ll, j, confidence, scale)
             profile = (
-                _profile_curve(stacked, theta, ll, j, lower, upper, profile_points)
+                _profile_curve(
+                    stacked, theta, ll, j, (lower, upper), float(prior[j]), profile_points
+                )
                 if profile_points
                 else np.zeros((2, 0))
             )

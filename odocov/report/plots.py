@@ -604,8 +604,10 @@ def d2_change_png(
     finite = both[np.isfinite(both) & (both > 0)]
     lo = min(1e-2, float(finite.min()) * 0.5) if finite.size else 1e-2
     hi = max(threshold * 3.0, float(finite.max()) * 2.0 if finite.size else 0.0)
+    # The runs' panel gets a third of its height above the data for its legend (log scale).
+    top = lo * (hi / lo) ** 1.5
 
-    fig = _figure(11.5, 4.8, left=0.065, right=0.985, bottom=0.12, top=0.9, wspace=0.18)
+    fig = _figure(11.5, 4.8, left=0.065, right=0.985, bottom=0.12, top=0.87, wspace=0.18)
     ax_runs, ax_cdf = fig.subplots(1, 2)
     x = np.arange(1, n + 1)
     shown_in = np.clip(np.nan_to_num(d2_in, posinf=hi), lo, hi)
@@ -654,7 +656,7 @@ def d2_change_png(
         label=f"limit χ²₂({confidence:g}) = {threshold:.3f}",
     )
     ax_runs.set_yscale("log")
-    ax_runs.set_ylim(lo, hi)
+    ax_runs.set_ylim(lo, top)
     ax_runs.set_xlim(0.3, n + 0.7)
     ax_runs.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax_runs.set_xlabel("run (input order)")
@@ -752,8 +754,11 @@ def profile_png(
                 lw=1.0,
                 label=f"{percent(confidence)} interval" if i == 0 else None,
             )
-        if math.isfinite(prior):
+        if math.isfinite(prior) and t[0] <= prior <= t[-1]:
             ax.axvline(prior, color=OTHERS, ls="-.", lw=1.2, label=f"input {prior:.3g}")
+        elif math.isfinite(prior):  # off the axis: named, not drawn
+            side = "left" if prior < t[0] else "right"
+            ax.plot([], [], " ", label=f"input {prior:.3g} (off the axis, {side})")
         ax.set_ylim(0.0, top)
         ax.set_xlim(float(t[0]), float(t[-1]))
         ax.set_xlabel(label)
