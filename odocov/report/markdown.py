@@ -121,9 +121,10 @@ def markdown_summary(
             rows += [
                 (
                     "one vehicle (--same-robot): endpoints stacked, x–y",
-                    f"{stacked_line(t)} (α = {t.alpha:g}): "
+                    f"{stacked_line(t)}: **"
                     + ("rejected" if t.rejected else "not rejected")
-                    + f", **{same.consistency.value}** — the verdict",
+                    + f"** at α = {t.alpha:g} (one-sided, the verdict); two-sided bounds"
+                    f" [{t.lower:.4g}, {t.upper:.4g}]: {same.consistency.value}",
                 ),
                 ("one vehicle: endpoints stacked, full pose", stacked_line(same.endpoints_pose)),
                 ("one vehicle: every fix stacked", stacked_line(same.every_fix)),

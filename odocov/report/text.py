@@ -155,9 +155,10 @@ def same_robot_lines(same: SameRobot) -> list[str]:
     verdict = "rejected" if t.rejected else "not rejected"
     return [
         f"one vehicle (--same-robot): the {t.runs} endpoints (x–y) stacked with the"
-        f" cross-run covariance of their shared parameter error: {stacked_line(t)}"
-        f" ({percent(1 - t.alpha)} bounds {t.lower:.4g} to {t.upper:.4g}; alpha {t.alpha:g}):"
-        f" {same.consistency.value}, {verdict}",
+        f" cross-run covariance of their shared parameter error: {stacked_line(t)},"
+        f" {verdict} at alpha {t.alpha:g} (one-sided, the verdict); against the two-sided"
+        f" {percent(1 - t.alpha)} bounds {t.lower:.4g} to {t.upper:.4g}:"
+        f" {same.consistency.value}",
         f"full pose at the endpoints: {stacked_line(same.endpoints_pose)}; every fix:"
         f" {stacked_line(same.every_fix)}",
         "the verdict is the stacked test's; the binomial test and ANEES assume independent"
