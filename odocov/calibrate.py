@@ -67,7 +67,7 @@ from odocov.params import (
     RobotParams,
 )
 from odocov.propagation import Integration, Method, default_integration, propagate
-from odocov.replay import Start, run_start
+from odocov.replay import Start, StartSource, StartSpec, run_start
 from odocov.stats import chi2_quantile
 from odocov.umbmark import SquareRun, Umbmark, square_run, umbmark
 from odocov.verify import VerifyResult, check_run, summarize, with_same_robot
@@ -170,9 +170,17 @@ class CalibrationRun:
 
 
 def prepare_run(
-    log: Log, params: RobotParams, *, integration: Integration = Integration.ARC
+    log: Log,
+    params: RobotParams,
+    *,
+    integration: Integration = Integration.ARC,
+    start: StartSpec | None = None,
 ) -> CalibrationRun:
     """The counts, the start and the compared fixes of a log (the rules of ``verify``).
+
+    The run starts at its first fix (``start`` gives a heading it does not know, as the
+    start flags of ``verify`` do); every later fix inside the encoder log is compared on
+    the axes it knows.
 
     Raises:
         LogFormatError: the log has no fixes, its first fix cannot start the run, or no
@@ -183,10 +191,12 @@ def prepare_run(
             f"{log.source}: no reference fixes; calibration needs a fix at the start and at"
             " least one later fix"
         )
-    start = run_start(log)
+    begin = run_start(log, start=start)
     fix_t = log.fixes.t_s
     t_end = float(log.wheels.t_s[-1])
-    compared = np.flatnonzero((fix_t > start.t_s) & (fix_t <= t_end))
+    # After a start at a fix the later fixes are compared; after a given start, every fix.
+    later = fix_t > begin.t_s if begin.source is StartSource.FIRST_FIX else fix_t >= begin.t_s
+    compared = np.flatnonzero(later & (fix_t <= t_end) & np.any(log.fixes.known, axis=1))
     if compared.size == 0:
         raise LogFormatError(
             f"{log.source}: no reference fix after the first one lies inside the encoder log;"
@@ -194,14 +204,14 @@ def prepare_run(
         )
     try:
         counts = encoder_counts(log.wheels, params, integration=integration)
-        series = steps_from(counts, start.t_s, fix_t[compared])
+        series = steps_from(counts, begin.t_s, fix_t[compared])
     except LogFormatError as err:
         raise LogFormatError(f"{log.source}: {err}") from None
     known = np.array(log.fixes.known[compared], dtype=bool)
     known.setflags(write=False)
     return CalibrationRun(
         source=log.source,
-        start=start,
+        start=begin,
         series=series,
         fix_t_s=readonly_copy(fix_t[compared]),
         fix_pose=readonly_copy(log.fixes.pose[compared]),
@@ -914,11 +924,15 @@ def _verified(
     integration: Integration,
     confidence: float,
     alpha: float,
+    start: StartSpec | None,
 ) -> VerifyResult:
     runs = [
-        check_run(log, params, method, integration=integration, confidence=confidence, index=i)
+        check_run(
+            log, params, method, integration=integration, confidence=confidence, index=i,
+            start=start,
+        )
         for i, log in enumerate(logs)
-    ]
+    ]  # fmt: skip
     result = summarize(
         runs, method=method, integration=integration, confidence=confidence, alpha=alpha
     )
@@ -936,6 +950,7 @@ def calibrate(
     confidence: float = 0.95,
     alpha: float = 0.05,
     profile_points: int = 0,
+    start: StartSpec | None = None,
 ) -> Calibration:
     """Calibrate the model uncertainty and the kinematic parameters on runs of one vehicle.
 
@@ -953,6 +968,8 @@ def calibrate(
         alpha: significance of the verification's tests.
         profile_points: keep this many points of each model variance's profile likelihood
             (:attr:`ModelEstimate.profile`, for figures); 0 keeps none.
+        start: how the runs start (the start flags: a heading their first fixes do not
+            know); None: at the first fix, which must know every axis.
 
     Raises:
         CalibrationError: no runs, the seed's method, or results that are not plausible.
@@ -968,7 +985,7 @@ def calibrate(
     scheme = default_integration(method) if integration is None else integration
     model_form = params.model.form if form is None else form
     prior_theta = _model_values(params.model) if model_form is params.model.form else np.zeros(2)
-    runs = [prepare_run(log, params, integration=scheme) for log in logs]
+    runs = [prepare_run(log, params, integration=scheme, start=start) for log in logs]
     p0 = params.nominal
     c0 = params.cov_params
     root = cov_root(c0)
@@ -1063,8 +1080,8 @@ def calibrate(
             if square is not None
         ]
         summary_after = umbmark([s for s in again if s is not None], out)
-    before = _verified(logs, params, method, scheme, confidence, alpha)
-    after = _verified(logs, out, method, scheme, confidence, alpha)
+    before = _verified(logs, params, method, scheme, confidence, alpha, start)
+    after = _verified(logs, out, method, scheme, confidence, alpha, start)
     return Calibration(
         params_in=params,
         params=out,

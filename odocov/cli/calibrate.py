@@ -30,6 +30,7 @@ from odocov.cli.options import (
     log_options,
     method_option,
     params_option,
+    start_options,
 )
 from odocov.errors import OdocovError
 from odocov.guard import check_log_values, collected_warnings
@@ -37,6 +38,7 @@ from odocov.io import MissingLog, ReadOptions, find_logs, read_log
 from odocov.log import Log
 from odocov.params import ModelForm, load_params, params_to_toml
 from odocov.propagation import Integration, Method
+from odocov.replay import StartSpec
 from odocov.report.calibration import calibration_document, calibration_summary
 from odocov.report.files import plan_outputs
 
@@ -97,6 +99,7 @@ def _read(path: Path, options: ReadOptions) -> Log:
     "report_dir",
     "Write report.html (self-contained), report.json and PNG figures into this directory.",
 )
+@start_options(given=False)
 @log_options
 @force_option
 @debug_option
@@ -115,6 +118,7 @@ def calibrate(
     alpha: float,
     json_path: Path | None,
     report_dir: Path | None,
+    start: StartSpec,
     read_options: ReadOptions,
     force: bool,
 ) -> None:
@@ -157,6 +161,7 @@ def calibrate(
             confidence=confidence,
             alpha=alpha,
             profile_points=0 if report_dir is None else PROFILE_POINTS,
+            start=start,
         )
     header = (
         f"Calibrated by odocov {__version__} (calibrate --fit {fit.value}) from {len(runs)}"

@@ -163,7 +163,8 @@ def _verification(result: VerifyResult) -> dict[str, Any]:
         "inside_rate_interval": list(s.inside_rate_interval),
         "anees": s.anees,
         "anees_bounds": list(s.anees_bounds),
-        "pose_inside": sum(r.endpoint.inside_pose for r in result.runs),
+        "pose_inside": result.pose_inside,
+        "pose_tested": result.pose_tested,
         "same_robot": None if result.same_robot is None else same_robot_document(result.same_robot),
         "verdict": result.verdict.value,
     }
