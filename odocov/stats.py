@@ -80,37 +80,35 @@ def _gamma_fraction(a: float, x: float) -> float:
     return math.exp(-x + a * math.log(x) - math.lgamma(a)) * h
 
 
-def chi2_cdf(x: float, dof: int) -> float:
-    """P(X <= x) for X ~ chi-square with ``dof`` degrees of freedom."""
+def _chi2_tails(x: float, dof: int) -> tuple[float, float]:
+    """(P(X <= x), P(X >= x)) for X ~ chi2_dof: the series gives the lower tail, the
+    continued fraction the upper, and the other is one minus it, so that each tail is
+    accurate where it is small."""
     if dof < 1:
         raise ValueError(f"degrees of freedom must be at least 1, got {dof}")
     if math.isnan(x):
-        return math.nan
+        return math.nan, math.nan
     if x <= 0.0:
-        return 0.0
+        return 0.0, 1.0
     if math.isinf(x):
-        return 1.0
+        return 1.0, 0.0
     a, half = 0.5 * dof, 0.5 * x
     if half < a + 1.0:
-        return min(1.0, _gamma_series(a, half))
-    return max(0.0, 1.0 - _gamma_fraction(a, half))
+        p = min(1.0, _gamma_series(a, half))
+        return p, max(0.0, 1.0 - p)
+    q = min(1.0, _gamma_fraction(a, half))
+    return max(0.0, 1.0 - q), q
+
+
+def chi2_cdf(x: float, dof: int) -> float:
+    """P(X <= x) for X ~ chi-square with ``dof`` degrees of freedom."""
+    return _chi2_tails(x, dof)[0]
 
 
 def chi2_sf(x: float, dof: int) -> float:
     """P(X >= x) for X ~ chi-square with ``dof`` degrees of freedom, accurate in the far tail
     (the continued fraction gives Q directly, where 1 - chi2_cdf would round to 0)."""
-    if dof < 1:
-        raise ValueError(f"degrees of freedom must be at least 1, got {dof}")
-    if math.isnan(x):
-        return math.nan
-    if x <= 0.0:
-        return 1.0
-    if math.isinf(x):
-        return 0.0
-    a, half = 0.5 * dof, 0.5 * x
-    if half < a + 1.0:
-        return max(0.0, 1.0 - _gamma_series(a, half))
-    return min(1.0, _gamma_fraction(a, half))
+    return _chi2_tails(x, dof)[1]
 
 
 def _chi2_pdf(x: float, dof: int) -> float:

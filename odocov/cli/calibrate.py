@@ -31,6 +31,7 @@ from odocov.cli.options import (
     method_option,
     params_option,
     start_options,
+    write_report_dir,
 )
 from odocov.errors import OdocovError
 from odocov.guard import check_log_values, collected_warnings
@@ -178,10 +179,4 @@ def calibrate(
 
         settings = {"params": str(params_path), "out": str(out_path), "odocov": __version__}
         files, problems = report_files(result, settings, alpha=alpha)
-        for name, data in files.items():
-            plan.write(report_dir / name, data)
-        plan.write_json(report_dir / "report.json", doc)
-        for problem in problems:
-            click.echo(f"odocov: error: {problem}", err=True)
-        if problems:
-            ctx.exit(2)
+        write_report_dir(ctx, plan, report_dir, files, problems, doc)

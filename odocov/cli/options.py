@@ -28,6 +28,7 @@ from odocov.io.options import CountsMode, ReadOptions, TimeSource
 from odocov.log import DEFAULT_MAX_WHEEL_SPEED_MPS
 from odocov.propagation import Integration, Method
 from odocov.replay import StartFrom, StartSpec
+from odocov.report.files import OutputPlan
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -521,3 +522,23 @@ def progress_bar(label: str) -> Iterator[Callable[[int, int], None]]:
             bar.update(done - bar.pos)
 
         yield update
+
+
+def write_report_dir(
+    ctx: click.Context,
+    plan: OutputPlan,
+    directory: Path,
+    files: Mapping[str, bytes | str],
+    problems: list[str],
+    document: Mapping[str, Any],
+) -> None:
+    """Write a report directory (``verify --out``, ``calibrate --report``): its files,
+    ``report.json`` and, on stderr, a line for each figure that could not be drawn, which
+    makes the exit code 2."""
+    for name, data in files.items():
+        plan.write(directory / name, data)
+    plan.write_json(directory / "report.json", document)
+    for problem in problems:
+        click.echo(f"odocov: error: {problem}", err=True)
+    if problems:
+        ctx.exit(2)

@@ -31,6 +31,7 @@ from odocov.cli.options import (
     params_option,
     progress_bar,
     start_options,
+    write_report_dir,
 )
 from odocov.errors import OdocovError
 from odocov.io import MissingLog, ReadOptions, find_logs
@@ -192,13 +193,7 @@ def verify(
         from odocov.report.html import report_files
 
         files, problems = report_files(result, settings, alpha=alpha)
-        for name, data in files.items():
-            plan.write(out_dir / name, data)
-        plan.write_json(out_dir / "report.json", doc)
-        for problem in problems:
-            click.echo(f"odocov: error: {problem}", err=True)
-        if problems:
-            ctx.exit(2)
+        write_report_dir(ctx, plan, out_dir, files, problems, doc)
 
     if result.failures:
         ctx.exit(2)

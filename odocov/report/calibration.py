@@ -7,7 +7,6 @@ degrees. The figures are drawn by :mod:`odocov.report.plots`.
 
 from __future__ import annotations
 
-import base64
 import html
 import math
 from collections.abc import Callable, Mapping, Sequence
@@ -20,6 +19,7 @@ from odocov import __version__
 from odocov.calibrate import Calibration, Direction, KinematicsFit, ModelFit
 from odocov.params import PARAMETER_KEYS, ModelForm
 from odocov.report.document import clean, same_robot_document
+from odocov.report.html import draw_figures, figure_section
 from odocov.report.text import format_d2, percent, printable, stacked_line
 from odocov.umbmark import Umbmark
 from odocov.verify import VerifyResult
@@ -472,16 +472,7 @@ def calibration_html(
         " them: verify them on other runs of the vehicle (<code>odocov verify OTHER_RUNS"
         " --params OUT.toml --same-robot</code>).</p>"
     )
-    if figures or missing:
-        parts.append("<h2>Figures</h2>")
-        parts += [f"<p><strong>Missing:</strong> {_e(line)}</p>" for line in missing]
-        for name, png in (figures or {}).items():
-            data = base64.b64encode(png).decode("ascii")
-            caption = FIGURE_TITLES.get(name, name)
-            parts.append(
-                f'<figure><img alt="{_e(caption)}" src="data:image/png;base64,{data}">'
-                f"<figcaption>{_e(caption)}</figcaption></figure>"
-            )
+    parts += figure_section(figures, missing, FIGURE_TITLES)
     parts.append(f"<h2>Runs ({cal.runs})</h2><table>")
     parts.append(
         "<tr><th>#</th><th>log</th><th>fixes</th><th>d² before</th><th>d² after</th>"
@@ -538,17 +529,7 @@ def report_files(
     before = cal.umbmark
     if before is not None:
         drawers["umbmark"] = lambda: plots.umbmark_png(before, cal.umbmark_after)
-    figures: dict[str, bytes] = {}
-    problems: list[str] = []
-    for name, draw in drawers.items():
-        try:
-            figures[name] = draw()
-        except Exception as err:  # a figure must not cost the report
-            text = " ".join(str(err).split())
-            problems.append(
-                f"{name}.png: the figure could not be drawn ({type(err).__name__}: {text});"
-                " rerun with --debug for the traceback and please report it"
-            )
+    figures, problems = draw_figures(drawers)
     files: dict[str, bytes | str] = {f"{name}.png": png for name, png in figures.items()}
     files["report.html"] = calibration_html(cal, figures, settings, missing=problems)
     return files, problems

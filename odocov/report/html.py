@@ -28,7 +28,7 @@ from odocov.report.text import (
 )
 from odocov.verify import RunCheck, Verdict, VerifyResult
 
-__all__ = ["FIGURE_TITLES", "html_report", "report_files"]
+__all__ = ["FIGURE_TITLES", "draw_figures", "figure_section", "html_report", "report_files"]
 
 #: Captions of the figures, by the names the CLI gives them.
 FIGURE_TITLES = {
@@ -66,6 +66,48 @@ _STATES = {
     RunState.OUTSIDE: (' class="outside"', "outside"),
     RunState.ALLOWED: (' class="allowed"', "outside (allowed by the set)"),
 }
+
+
+def figure_section(
+    figures: Mapping[str, bytes] | None, missing: Sequence[str], titles: Mapping[str, str]
+) -> list[str]:
+    """The "Figures" section of a page: each PNG embedded with its caption (``titles`` by
+    file stem), and a line for each figure that could not be drawn; empty without either."""
+    if not figures and not missing:
+        return []
+    parts = ["<h2>Figures</h2>"]
+    parts += [f"<p><strong>Missing:</strong> {_e(line)}</p>" for line in missing]
+    for name, png in (figures or {}).items():
+        data = base64.b64encode(png).decode("ascii")
+        caption = titles.get(name, name)
+        parts.append(
+            f'<figure><img alt="{_e(caption)}" src="data:image/png;base64,{data}">'
+            f"<figcaption>{_e(caption)}</figcaption></figure>"
+        )
+    return parts
+
+
+def draw_figures(
+    drawers: Mapping[str, Callable[[], bytes]],
+) -> tuple[dict[str, bytes], list[str]]:
+    """Draw each figure (PNG bytes, by file stem); one that cannot be drawn is left out
+    with a line saying why, rather than costing the report.
+
+    Returns:
+        The figures drawn, in the order given, and one line for each that was not.
+    """
+    figures: dict[str, bytes] = {}
+    problems: list[str] = []
+    for name, draw in drawers.items():
+        try:
+            figures[name] = draw()
+        except Exception as err:  # a figure must not cost the report
+            text = " ".join(str(err).split())
+            problems.append(
+                f"{name}.png: the figure could not be drawn ({type(err).__name__}: {text});"
+                " rerun with --debug for the traceback and please report it"
+            )
+    return figures, problems
 
 
 def _run_row(run: RunCheck, result: VerifyResult) -> str:
@@ -188,16 +230,7 @@ def html_report(
                 " ANEES above assume independent runs (a fleet).</p>"
             )
 
-    if figures or missing:
-        parts.append("<h2>Figures</h2>")
-        parts += [f"<p><strong>Missing:</strong> {_e(line)}</p>" for line in missing]
-        for name, png in (figures or {}).items():
-            data = base64.b64encode(png).decode("ascii")
-            caption = FIGURE_TITLES.get(name, name)
-            parts.append(
-                f'<figure><img alt="{_e(caption)}" src="data:image/png;base64,{data}">'
-                f"<figcaption>{_e(caption)}</figcaption></figure>"
-            )
+    parts += figure_section(figures, missing, FIGURE_TITLES)
 
     if result.failures:
         parts += _log_table(
@@ -252,15 +285,7 @@ def report_files(
             "endpoints": lambda: plots.endpoints_png(result.runs),
             "d2": lambda: plots.d2_png(result.runs, alpha=alpha),
         }
-        for name, draw in drawers.items():
-            try:
-                figures[name] = draw()
-            except Exception as err:  # a figure must not cost the report
-                text = " ".join(str(err).split())
-                problems.append(
-                    f"{name}.png: the figure could not be drawn ({type(err).__name__}: {text});"
-                    " rerun with --debug for the traceback and please report it"
-                )
+        figures, problems = draw_figures(drawers)
     files: dict[str, bytes | str] = {f"{name}.png": png for name, png in figures.items()}
     files["report.html"] = html_report(result, figures, settings, missing=problems)
     return files, problems

@@ -431,6 +431,33 @@ def _chi2_2_pdf(x: npt.ArrayLike) -> FloatArray:
     return np.asarray(0.5 * np.exp(-0.5 * np.asarray(x)), dtype=np.float64)
 
 
+def _chi2_cdf_axes(ax: Axes, lo: float, hi: float, n: int, alpha: float, xlabel: str) -> None:
+    """A log-scale axes from ``lo`` to ``hi`` for empirical CDFs of d2: the chi2_2 CDF and,
+    for n > 1 runs, its DKW band at 1 - alpha (the empirical CDF of n draws lies within
+    eps = sqrt(ln(2 / alpha) / (2 n)) of it everywhere with probability at least 1 - alpha),
+    with its scales, limits, labels and title."""
+    grid = np.geomspace(lo, hi, 400)
+    ax.plot(grid, _chi2_2_cdf(grid), color="k", lw=1.4, label="χ²₂ CDF", zorder=2)
+    if n > 1:
+        eps = math.sqrt(math.log(2.0 / alpha) / (2.0 * n))
+        ax.fill_between(
+            grid,
+            np.clip(_chi2_2_cdf(grid) - eps, 0, 1),
+            np.clip(_chi2_2_cdf(grid) + eps, 0, 1),
+            color="k",
+            alpha=0.1,
+            lw=0,
+            label=f"{percent(1 - alpha)} band for {n} runs (DKW)",
+        )
+    ax.set_xscale("log")
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(0.0, 1.02)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("fraction of runs with d² ≤ value")
+    ax.set_title("Empirical CDF against χ² with 2 dof")
+    ax.grid(True, lw=0.3, alpha=0.5)
+
+
 def _ecdf(values: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Step points (x, F) of the empirical CDF over all values (inf counts, off the axis)."""
     n = values.shape[0]
@@ -467,19 +494,7 @@ def d2_png(runs: Sequence[RunCheck], *, alpha: float = 0.05, dpi: int = 120) -> 
     positive = finite[finite > 0]
     lo = min(1e-3, float(positive.min()) * 0.5) if positive.size else 1e-3
     hi = max(chi2_quantile(0.999, DOF_XY) * 1.3, float(finite.max()) * 1.5 if finite.size else 0.0)
-    grid = np.geomspace(lo, hi, 400)
-    ax_cdf.plot(grid, _chi2_2_cdf(grid), color="k", lw=1.4, label="χ²₂ CDF", zorder=2)
-    if n > 1:
-        eps = math.sqrt(math.log(2.0 / alpha) / (2.0 * n))
-        ax_cdf.fill_between(
-            grid,
-            np.clip(_chi2_2_cdf(grid) - eps, 0, 1),
-            np.clip(_chi2_2_cdf(grid) + eps, 0, 1),
-            color="k",
-            alpha=0.1,
-            lw=0,
-            label=f"{percent(1 - alpha)} band for {n} runs (DKW)",
-        )
+    _chi2_cdf_axes(ax_cdf, lo, hi, n, alpha, "d² (x–y, squared Mahalanobis distance) [1]")
     if all_d2.shape[0] > n:
         x_all, f_all = _ecdf(all_d2)
         ax_cdf.step(
@@ -506,13 +521,6 @@ def d2_png(runs: Sequence[RunCheck], *, alpha: float = 0.05, dpi: int = 120) -> 
     ax_cdf.axvline(
         threshold, color=OUTSIDE, ls=":", lw=1.2, label=f"χ²₂({confidence:g}) = {threshold:.3f}"
     )
-    ax_cdf.set_xscale("log")
-    ax_cdf.set_xlim(lo, hi)
-    ax_cdf.set_ylim(0.0, 1.02)
-    ax_cdf.set_xlabel("d² (x–y, squared Mahalanobis distance) [1]")
-    ax_cdf.set_ylabel("fraction of runs with d² ≤ value")
-    ax_cdf.set_title("Empirical CDF against χ² with 2 dof")
-    ax_cdf.grid(True, lw=0.3, alpha=0.5)
     ax_cdf.legend(loc="upper left", fontsize="small", framealpha=0.85)
 
     top = max(1.6 * threshold, 1.05 * float(np.quantile(finite, 0.99)) if finite.size else 0.0)
@@ -665,19 +673,7 @@ def d2_change_png(
     ax_runs.grid(True, axis="y", lw=0.3, alpha=0.5)
     ax_runs.legend(loc="upper left", fontsize="small", framealpha=0.85)
 
-    grid = np.geomspace(lo, hi, 400)
-    ax_cdf.plot(grid, _chi2_2_cdf(grid), color="k", lw=1.4, label="χ²₂ CDF", zorder=2)
-    if n > 1:
-        eps = math.sqrt(math.log(2.0 / alpha) / (2.0 * n))
-        ax_cdf.fill_between(
-            grid,
-            np.clip(_chi2_2_cdf(grid) - eps, 0, 1),
-            np.clip(_chi2_2_cdf(grid) + eps, 0, 1),
-            color="k",
-            alpha=0.1,
-            lw=0,
-            label=f"{percent(1 - alpha)} band for {n} runs (DKW)",
-        )
+    _chi2_cdf_axes(ax_cdf, lo, hi, n, alpha, "endpoint d² (x–y) [1]")
     for values, colour, style, label in (
         (d2_in, "0.35", "--", "input params"),
         (d2_out, INSIDE, "-", "calibrated params"),
@@ -694,13 +690,6 @@ def d2_change_png(
             zorder=3,
         )
     ax_cdf.axvline(threshold, color=OUTSIDE, ls=":", lw=1.2)
-    ax_cdf.set_xscale("log")
-    ax_cdf.set_xlim(lo, hi)
-    ax_cdf.set_ylim(0.0, 1.02)
-    ax_cdf.set_xlabel("endpoint d² (x–y) [1]")
-    ax_cdf.set_ylabel("fraction of runs with d² ≤ value")
-    ax_cdf.set_title("Empirical CDF against χ² with 2 dof")
-    ax_cdf.grid(True, lw=0.3, alpha=0.5)
     ax_cdf.legend(loc="upper left", fontsize="small", framealpha=0.85)
     fig.suptitle(
         "The calibration runs themselves (in-sample): held-out runs tell the coverage",
