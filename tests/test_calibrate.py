@@ -30,11 +30,12 @@ from odocov.calibrate import (
     describe_direction,
     prepare_run,
 )
-from odocov.errors import LogFormatError
+from odocov.errors import LogFormatError, OdocovError
 from odocov.joint import cov_root, fix_cross_covariance
 from odocov.log import Fixes, Log
 from odocov.params import ModelForm, ModelUncertainty, RobotParams
 from odocov.propagation import Integration, Method, propagate
+from odocov.replay import StartSpec
 from odocov.simulate import parse_path, simulate_run
 from odocov.verify import check_run, summarize, with_same_robot
 from tests.vehicles import SEED_VEHICLE
@@ -256,6 +257,36 @@ def test_fixes_without_heading_are_used_for_their_position() -> None:
     ratio = (k.nominal[0] / k.nominal[1]) / (truth[0] / truth[1])
     assert abs(ratio - 1.0) < 4.0 * k.sigma[0] / k.nominal[0]
     assert k.sigma[0] < 0.5 * params.sigma[0]
+
+
+def test_a_first_fix_without_heading_starts_with_the_given_heading() -> None:
+    # Every fix without heading, the first too: the run cannot start without a heading,
+    # and with the nominal one given (StartSpec, the --start-heading flag, with the fixes'
+    # heading variance) it calibrates as when the first fix knows it: the start headings
+    # differ by the fixes' heading noise only (0.1 mrad), which moves the fit by less than
+    # a hundredth of its uncertainty.
+    params = SEED_VEHICLE
+    rng = np.random.default_rng(17)
+    truth = params.nominal + params.sigma * np.array([1.0, -1.0, 1.5])
+    logs, headless = [], []
+    for log in _logs(params, rng, ["square:2:cw", "square:2:ccw"] * 2, truth):
+        f = log.fixes
+        known = np.ones((len(f), 3), dtype=bool)
+        known[1:, 2] = False
+        logs.append(Log(log.source, log.wheels, Fixes(f.t_s, f.pose, f.cov, f.has_cov, known)))
+        known = known.copy()
+        known[0, 2] = False
+        pose = f.pose.copy()
+        pose[:, 2] = np.nan
+        headless.append(Log(log.source, log.wheels, Fixes(f.t_s, pose, f.cov, f.has_cov, known)))
+    with pytest.raises(OdocovError, match="heading"):
+        calibrate(headless, params, fit=Fit.KINEMATICS)
+    start = StartSpec(heading=0.0, variances=(0.0, 0.0, float(logs[0].fixes.cov[0, 2, 2])))
+    given = calibrate(headless, params, fit=Fit.KINEMATICS, start=start).kinematics
+    known_start = calibrate(logs, params, fit=Fit.KINEMATICS).kinematics
+    assert given is not None and known_start is not None
+    assert np.all(np.abs(given.nominal - known_start.nominal) < 0.01 * known_start.sigma)
+    np.testing.assert_allclose(given.sigma, known_start.sigma, rtol=1e-3)
 
 
 def test_a_log_without_later_fixes_cannot_be_calibrated_on() -> None:
