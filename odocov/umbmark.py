@@ -122,17 +122,19 @@ class Umbmark:
 
     Return errors e = x_abs - x_calc (reference minus odometry) in the start frame and
     their centres of gravity x_cg, y_cg for each direction; the measure of systematic
-    odometry error E_max,syst = max(r_cg,cw, r_cg,ccw) (the paper's sec. 3). The
-    corrections (sec. 4; equation numbers of the authors' manuscript as it is quoted):
-    the type A (wheelbase) error alpha = (x_cg,cw + x_cg,ccw) / (-4 L) (eq. 4.24a), the
-    type B (wheel diameters) error beta = (x_cg,cw - x_cg,ccw) / (-4 L) (eq. 4.20a), and
-    from y the same as a cross-check, alpha = (y_cg,cw - y_cg,ccw) / (-4 L) and
-    beta = (y_cg,cw + y_cg,ccw) / (-4 L) (eq. 4.24b, 4.20b); the radius of the curved
-    legs R = (L / 2) / sin(beta / 2) and the diameter ratio E_d = D_R / D_L =
-    (R + b/2) / (R - b/2) (eq. 4.21, 4.22); the wheelbase factor E_b = b_actual / b_nominal
-    = (pi/2) / (pi/2 - alpha) (eq. 4.26, 4.27). The signs hold for x along the start
-    heading and y to its left; the tests check them on simulated vehicles with a known
-    wheelbase error and a known diameter ratio.
+    odometry error E_max,syst = max(r_cg,cw, r_cg,ccw). The corrections, with the
+    equation numbers of the same formulas in Borenstein, Everett & Feng, "Where am I?
+    Sensors and methods for mobile robot positioning" (University of Michigan, 1996),
+    ch. 5, which gives them in degrees: the centres of gravity (eq. 5.4), E_max,syst
+    (eq. 5.6), the type A (wheelbase) angle alpha = (x_cg,cw + x_cg,ccw) / (-4 L)
+    (eq. 5.9) and the type B (wheel diameters) angle beta = (x_cg,cw - x_cg,ccw) / (-4 L)
+    (eq. 5.10) [rad], the radius of the curved legs R = (L / 2) / sin(beta / 2)
+    (eq. 5.11), the diameter ratio E_d = D_R / D_L = (R + b/2) / (R - b/2) (eq. 5.12) and
+    the wheelbase factor E_b = b_actual / b_nominal = (pi/2) / (pi/2 - alpha) (eq. 5.14,
+    5.15). The same two angles follow from the y coordinates, alpha = (y_cg,cw -
+    y_cg,ccw) / (-4 L) and beta = (y_cg,cw + y_cg,ccw) / (-4 L), a cross-check. The
+    signs hold for x along the start heading and y to its left; the tests check them on
+    simulated vehicles with a known wheelbase error and a known diameter ratio.
 
     Attributes:
         side_m: L, the mean side of the squares [m].
@@ -145,8 +147,8 @@ class Umbmark:
         e_d: E_d = D_R / D_L (1 when beta = 0).
         e_b: E_b = b_actual / b_nominal.
         nominal: (3,) the corrected [RR, RL, b] [m]: b times E_b, the radius ratio times
-            E_d, the mean radius kept (the paper's c_L = 2 / (E_d + 1), c_R = 2 / (1/E_d + 1),
-            eq. 4.31, 4.32, for equal nominal radii).
+            E_d, the mean radius kept (the paper's correction factors c_L = 2 / (E_d + 1),
+            c_R = 2 / (1/E_d + 1) for equal nominal radii).
     """
 
     side_m: float
