@@ -439,11 +439,13 @@ HELD_OUT = "straight:2,arc:1:90,straight:2"
 
 
 def test_a_calibration_holds_on_other_runs_of_the_vehicle() -> None:
-    # Vehicles drawn from the prior, each calibrated (model and parameters) on 10 runs and
+    # Vehicles drawn from the prior, each calibrated (model and parameters) on 30 runs and
     # verified with the result on 8 other runs: the stacked test of the other runs rejects
     # for about alpha of the vehicles, and their endpoints lie inside their 95 % ellipses
     # at about 95 % (runs of one vehicle are correlated, so the band comes from the spread
-    # of the vehicles' own rates).
+    # of the vehicles' own rates). With 10 runs the estimated model variances are too
+    # uncertain for that: 91.6 % inside and 21 % rejected over 100 vehicles
+    # (benchmarks/calibration_heldout.py), which is what the README says.
     params = SEED_VEHICLE
     rng = np.random.default_rng(50)
     vehicles, other = 40, 8
@@ -455,7 +457,7 @@ def test_a_calibration_holds_on_other_runs_of_the_vehicle() -> None:
                 parse_path(spec), params, rng, rate_hz=10.0, true_parameters=truth,
                 start_pose=(0.0, 0.0, rng.uniform(0.0, 2.0 * math.pi)),
             ).log
-            for spec in CALIBRATION_RUNS
+            for spec in CALIBRATION_RUNS * 3
         ]  # fmt: skip
         out = calibrate(calibration, params).params
         checks = [
