@@ -47,14 +47,28 @@ def test_the_listed_help_is_each_commands_own() -> None:
     assert sorted(cli.list_commands(click.Context(cli))) == sorted(COMMANDS)
 
 
+#: What ``odocov --help`` must not wait for (numpy alone is ~0.1 s of start-up).
+HEAVY = {"pandas", "scipy", "matplotlib", "rosbags", "mcap", "numpy"}
+
+
 def test_help_imports_no_command_and_nothing_heavy() -> None:
     modules = imported("-m", "odocov", "--help")
     assert not modules & {f"odocov.cli.{name}" for name in COMMANDS}
-    assert not top_level(modules) & {"pandas", "scipy", "matplotlib", "rosbags", "mcap"}
+    assert not top_level(modules) & HEAVY
 
 
-def test_the_cli_module_imports_no_scipy() -> None:
-    assert "scipy" not in top_level(imported("-c", "import odocov.cli.main"))
+def test_importing_the_cli_pulls_nothing_heavy() -> None:
+    assert not top_level(imported("-c", "import odocov.cli.main")) & HEAVY
+
+
+def test_the_package_names_load_when_first_used() -> None:
+    import odocov
+
+    assert odocov.Log.__module__ == "odocov.log"
+    assert odocov.propagate.__module__.startswith("odocov.propagation")
+    assert set(odocov.__all__) <= set(dir(odocov))
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        _ = odocov.nothing
 
 
 def test_a_one_log_verify_with_every_report_imports_no_scipy(tmp_path: Path) -> None:
