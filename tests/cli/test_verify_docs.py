@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import os
 import re
 import shlex
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +39,8 @@ def test_github_workflow_is_complete() -> None:
     assert any(u.startswith("actions/setup-python") for u in uses)
     assert any("junit" in u for u in uses)
     runs = "\n".join(s.get("run", "") for s in steps)
-    assert "pip install odocov" in runs
+    assert 'python -m pip install "$ODOCOV"' in runs
+    assert workflow["env"]["ODOCOV"].startswith("odocov @ git+https://")
     assert "GITHUB_STEP_SUMMARY" in runs
     assert "exit $status" in runs  # the job gates on odocov's exit code
     args = verify_command(runs)
@@ -72,4 +76,38 @@ def test_ci_command_runs_as_written(ci_repo: Path, which: str) -> None:
     assert result.exit_code == 0, result.output + result.stderr
     assert (ci_repo / "odocov-junit.xml").is_file()
     assert (ci_repo / "odocov-summary.md").read_text(encoding="utf-8").startswith("## odocov")
+    assert (ci_repo / "odocov-report" / "report.html").is_file()
+
+
+def test_the_install_step_installs_odocov_from_the_repository(ci_repo: Path) -> None:
+    """The jobs' install command, with ODOCOV naming this clone, gives a working odocov.
+
+    The dependencies are those of the running interpreter (``--no-deps``, into a
+    directory of its own): what is tested is that the repository itself installs and its
+    ``odocov`` command runs the job's verify as written.
+    """
+    for block in raw_yaml_blocks():
+        (install,) = re.findall(r"python -m pip install .*", block)
+        assert install == 'python -m pip install "$ODOCOV"', install
+    target = ci_repo.parent / "installed"
+    env = {**os.environ, "ODOCOV": f"odocov @ {DOC.parent.as_uri()}"}
+    command = f'"{sys.executable}" -m pip install -q --no-deps --target "{target}" "$ODOCOV"'
+    done = subprocess.run(
+        ["bash", "-c", command],
+        env=env, capture_output=True, text=True, check=False, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    where = subprocess.run(
+        [sys.executable, "-c", "import odocov; print(odocov.__file__)"],
+        env={**os.environ, "PYTHONPATH": str(target)}, capture_output=True, text=True, check=True,
+    ).stdout.strip()  # fmt: skip
+    assert Path(where) == target / "odocov" / "__init__.py"
+    script = next(b for b in raw_yaml_blocks() if "jobs:" in b)
+    verify = subprocess.run(
+        [target / "bin" / "odocov", "verify", *verify_command(script), "--jobs", "1"],
+        env={**os.environ, "PYTHONPATH": str(target)},
+        cwd=ci_repo, capture_output=True, text=True, check=False, timeout=300,
+    )  # fmt: skip
+    assert verify.returncode == 0, verify.stdout + verify.stderr
+    assert "verdict  PASS" in verify.stdout
     assert (ci_repo / "odocov-report" / "report.html").is_file()

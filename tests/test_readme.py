@@ -1,0 +1,225 @@
+"""The README runs: every console block, in order, by copy-paste, gives what it shows.
+
+Each fenced ``console`` block of README.md is a transcript: lines starting with ``$ `` are
+commands (a trailing backslash continues one), the lines after a command until the next
+are its output (stdout and stderr, as a terminal shows them). All blocks run in order, in
+one shell, in a copy of the clone's files (``sample_logs/``, ``tests/data/``,
+``benchmarks/``) with only the installed package on the ``PATH`` -- what a newcomer who
+copies the README top to bottom does. The output must match line by line, except where
+the README itself says ``...``: inside a line it stands for any text, and a line of its
+own stands for any number of lines (what the README leaves out on purpose, or figures
+that depend on the machine). Standard output is a pipe here, so two things a terminal
+does are made explicit: output is unbuffered (stdout and stderr interleave in the order
+they were written) and ``ls`` lists in columns.
+
+A block that measures the machine (the benchmarks) is not run: it is preceded by the
+comment ``<!-- not run by tests/test_readme.py: REASON -->`` and must contain a
+``python benchmarks/`` command; every other console block runs.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from tests.vehicles import REPO
+
+README = REPO / "README.md"
+NOT_RUN = re.compile(r"<!-- not run by tests/test_readme\.py: (?P<reason>[^>]+) -->\s*$")
+#: What the copy of the clone holds: the files the README's commands read.
+COPIED = ("sample_logs", "tests/data", "benchmarks")
+
+
+@dataclass(frozen=True)
+class Step:
+    """One command of the README and the output it shows."""
+
+    line: int  # of the command in README.md, from 1
+    command: str
+    expected: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Block:
+    line: int  # of the opening fence
+    steps: tuple[Step, ...]
+    not_run: str | None  # the reason, for a block that is not run
+
+
+def console_blocks(text: str) -> list[Block]:
+    """The README's console blocks with their commands and outputs."""
+    lines = text.splitlines()
+    blocks: list[Block] = []
+    i = 0
+    while i < len(lines):
+        if lines[i].strip() != "```console":
+            i += 1
+            continue
+        opening = i
+        previous = lines[opening - 1] if opening > 0 else ""
+        marked = NOT_RUN.search(previous)
+        body: list[tuple[int, str]] = []
+        i += 1
+        while i < len(lines) and lines[i].strip() != "```":
+            body.append((i + 1, lines[i]))
+            i += 1
+        blocks.append(
+            Block(opening + 1, parse_steps(body), marked.group("reason") if marked else None)
+        )
+        i += 1
+    return blocks
+
+
+def parse_steps(body: list[tuple[int, str]]) -> tuple[Step, ...]:
+    steps: list[Step] = []
+    command: list[str] = []
+    start = 0
+    expected: list[str] = []
+
+    def close() -> None:
+        if command:
+            steps.append(Step(start, "\n".join(command), tuple(expected)))
+
+    continued = False
+    for number, line in body:
+        if continued:
+            command.append(line)
+            continued = line.endswith("\\")
+        elif line.startswith("$ "):
+            close()
+            command, start, expected = [line[2:]], number, []
+            continued = line.endswith("\\")
+        else:
+            assert command, f"README.md:{number}: output before the first command of the block"
+            expected.append(line)
+    close()
+    return tuple(steps)
+
+
+def matches(expected: tuple[str, ...], actual: list[str]) -> bool:
+    """Line-by-line match; ``...`` in a line is any text, alone on a line any lines."""
+    pattern = "".join(
+        r"(?:[^\n]*\n)*?" if line.strip() == "..." else
+        ".*?".join(map(re.escape, line.rstrip().split("..."))) + r"[ \t]*\n"
+        for line in expected
+    )  # fmt: skip
+    return re.fullmatch(pattern, "".join(f"{line.rstrip()}\n" for line in actual)) is not None
+
+
+def transcript_script(steps: list[Step]) -> str:
+    """One bash script running every step, with a marker line before each one's output."""
+    parts = [
+        "set +e",
+        'cd "$ODOCOV_README_DIR"',
+        'ls() { command ls -C --tabsize=0 "$@"; }',  # in columns, as on a terminal
+    ]
+    for index, step in enumerate(steps):
+        parts.append(f"printf '\\n@@step {index}@@\\n'")
+        parts.append("(exit $__rc)" if index else "__rc=0")
+        parts.append(step.command)
+        parts.append("__rc=$?")
+    return "\n".join(parts) + "\n"
+
+
+def run_all(steps: list[Step], workdir: Path, home: Path) -> list[list[str]]:
+    env = {
+        "PATH": os.pathsep.join([str(Path(sys.executable).parent), "/usr/bin", "/bin"]),
+        "HOME": str(home),
+        "LANG": "C.UTF-8",
+        "LC_ALL": "C.UTF-8",
+        "COLUMNS": "80",
+        "PYTHONUNBUFFERED": "1",  # stdout and stderr interleaved as on a terminal
+        "ODOCOV_README_DIR": str(workdir),
+    }
+    done = subprocess.run(
+        ["bash", "-c", transcript_script(steps)],
+        capture_output=False,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
+        check=False,
+        timeout=900,
+    )
+    outputs = re.split(r"\n?@@step \d+@@\n", done.stdout)[1:]
+    assert len(outputs) == len(steps), done.stdout[-3000:]
+    return [output.splitlines() for output in outputs]
+
+
+@dataclass(frozen=True)
+class Transcript:
+    steps: list[Step]
+    outputs: list[list[str]]
+    workdir: Path
+
+
+@pytest.fixture(scope="module")
+def transcript(tmp_path_factory: pytest.TempPathFactory) -> Transcript:
+    workdir = tmp_path_factory.mktemp("readme")
+    for name in COPIED:
+        shutil.copytree(REPO / name, workdir / name, ignore=shutil.ignore_patterns("__pycache__"))
+    steps = [s for block in console_blocks(README.read_text("utf-8")) if not block.not_run
+             for s in block.steps]  # fmt: skip
+    home = tmp_path_factory.mktemp("home")  # caches (matplotlib's) go here, not beside
+    return Transcript(steps, run_all(steps, workdir, home), workdir)
+
+
+def test_every_console_block_gives_the_output_it_shows(transcript: Transcript) -> None:
+    steps, outputs = transcript.steps, transcript.outputs
+    assert len(steps) > 20
+    wrong = [
+        f"README.md:{step.line}: $ {step.command}\n--- the README shows:\n"
+        + "\n".join(step.expected)
+        + "\n--- it gives:\n"
+        + "\n".join(actual)
+        for step, actual in zip(steps, outputs, strict=True)
+        if not matches(step.expected, actual)
+    ]
+    assert not wrong, f"{len(wrong)} of {len(steps)} README commands differ:\n\n" + "\n\n".join(
+        wrong[:8]
+    )
+
+
+def test_only_measurements_are_left_out() -> None:
+    for block in console_blocks(README.read_text("utf-8")):
+        if block.not_run:
+            assert any("python benchmarks/" in s.command for s in block.steps), block.line
+
+
+def test_the_examples_write_under_the_scratch_directory(transcript: Transcript) -> None:
+    """Nothing but ``scratch/`` appears beside the copied files, and git ignores it."""
+    made = {p.name for p in transcript.workdir.iterdir()} - {c.split("/")[0] for c in COPIED}
+    assert made == {"scratch"}
+    assert "/scratch/" in (REPO / ".gitignore").read_text("utf-8").splitlines()
+    assert not [p for p in (transcript.workdir / "tests").iterdir() if p.name != "data"]
+
+
+# --- the harness itself ----------------------------------------------------------------------
+
+
+def test_the_matcher() -> None:
+    assert matches(("a b",), ["a b  "])
+    assert not matches(("a b",), ["a c"])
+    assert matches(("took ... s",), ["took 0.42 s"])
+    assert matches(("first", "...", "last"), ["first", "x", "y", "last"])
+    assert matches(("first", "...", "last"), ["first", "last"])
+    assert not matches(("first", "last"), ["first", "extra", "last"])
+    assert not matches(("(1+1)",), ["2"])  # the rest is literal
+
+
+def test_the_parser() -> None:
+    text = (
+        "x\n```console\n$ echo a \\\n  b\na b\n$ true\n```\n"
+        "<!-- not run by tests/test_readme.py: timing -->\n"
+        "```console\n$ python benchmarks/x.py\n```\n"
+    )
+    first, second = console_blocks(text)
+    assert first.steps == (Step(3, "echo a \\\n  b", ("a b",)), Step(6, "true", ()))
+    assert first.not_run is None and second.not_run == "timing"
