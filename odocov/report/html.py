@@ -48,6 +48,7 @@ th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: left; vertic
 th { background: #f3f3f3; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; }
 tr.outside td { background: #fdecea; } tr.allowed td { background: #fff8e1; }
+td.pose-outside { background: #fdecea; color: #b71c1c; font-weight: bold; }
 figure { margin: 1em 0; } figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
 figcaption { font-size: 0.9em; color: #555; }
 code { font-size: 0.92em; }
@@ -67,6 +68,14 @@ _STATES = {
 }
 
 
+def _pose_cell(d2_pose: float | None, inside_pose: bool | None) -> str:
+    """The full-pose d2 with its outcome; a failed full-pose test is marked like a failed run."""
+    text = _e(format_d2_pose(d2_pose))
+    if inside_pose is False:
+        return f'<td class="num pose-outside">{text} outside</td>'
+    return f'<td class="num">{text}</td>'
+
+
 def _run_row(run: RunCheck, result: VerifyResult) -> str:
     end = run.endpoint
     e = end.ellipse
@@ -77,7 +86,7 @@ def _run_row(run: RunCheck, result: VerifyResult) -> str:
         f"<td><code>{_e(run.source)}</code></td>",
         f'<td class="num">{_e(format_d2(end.d2))}</td>',
         f"<td>{state}</td>",
-        f'<td class="num">{_e(format_d2_pose(end.d2_pose))}</td>',
+        _pose_cell(end.d2_pose, end.inside_pose),
         f'<td class="num">{length_text(e.semi_major_m, 3)} × {length_text(e.semi_minor_m, 3)}'
         f" at {math.degrees(e.orientation_rad):.0f}°</td>",
         f'<td class="num">{length_text(end.innovation[0], 3)},'

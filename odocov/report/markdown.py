@@ -52,13 +52,19 @@ _STATES = {
 }
 
 
+def _pose_cell(d2_pose: float | None, inside_pose: bool | None) -> str:
+    """The full-pose d2, marked **outside** where the full-pose test failed."""
+    text = format_d2_pose(d2_pose)
+    return f"{text} **outside**" if inside_pose is False else text
+
+
 def _run_row(run: RunCheck, result: VerifyResult) -> str:
     end = run.endpoint
     e = end.ellipse
     state = _STATES[run_state(run, result)]
     return (
         f"| {run.index + 1} | {_code(run.source)} | {format_d2(end.d2)} | {state}"
-        f" | {format_d2_pose(end.d2_pose)} | {length_text(e.semi_major_m, 3)} x"
+        f" | {_pose_cell(end.d2_pose, end.inside_pose)} | {length_text(e.semi_major_m, 3)} x"
         f" {length_text(e.semi_minor_m, 3)} at {math.degrees(e.orientation_rad):.0f}°"
         f" | {length_text(end.innovation[0], 3)}, {length_text(end.innovation[1], 3)}"
         f" | {fixes_inside(run)}/{len(run.fixes)} |"

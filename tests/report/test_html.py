@@ -133,3 +133,14 @@ def test_html_no_verdict_says_so(single_result: VerifyResult) -> None:
     page = html_report(nothing)
     assert '<span class="verdict error">NO VERDICT</span>' in page
     assert "<title>odocov verify: no verdict: no logs</title>" in page
+
+
+def test_a_failed_full_pose_test_is_marked(failing_result: VerifyResult) -> None:
+    """A run outside in the full pose is marked so, whatever its x-y outcome."""
+    page = html_report(failing_result)
+    rows = [r for r in page.split("<tr") if "logs/run_" in r]
+    assert len(rows) == len(failing_result.runs)
+    for run, row in zip(failing_result.runs, rows, strict=True):
+        assert ("pose-outside" in row) == (run.endpoint.inside_pose is False), row
+    assert any(r.endpoint.inside_pose is False for r in failing_result.runs)
+    assert any(r.endpoint.inside_pose for r in failing_result.runs)

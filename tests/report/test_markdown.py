@@ -88,3 +88,15 @@ def test_markdown_of_fixes_without_heading_and_copies(mixed_result: VerifyResult
 def test_markdown_no_verdict(single_result: VerifyResult) -> None:
     nothing = dataclasses.replace(single_result, runs=(), statistics=None)
     assert markdown_summary(nothing).splitlines()[0] == "## odocov verify: ❌ no verdict: no logs"
+
+
+def test_a_failed_full_pose_test_is_marked(failing_result: VerifyResult) -> None:
+    text = markdown_summary(failing_result)
+    by_source = {r.source: r for r in failing_result.runs}
+    rows = [line for line in text.splitlines() if "`logs/run_" in line]
+    assert {row.split(" | ")[1].strip("`") for row in rows} == set(by_source)
+    for row in rows:
+        run = by_source[row.split(" | ")[1].strip("`")]
+        pose_cell = row.split(" | ")[4]
+        assert pose_cell.endswith("**outside**") == (run.endpoint.inside_pose is False), row
+    assert any(r.endpoint.inside_pose is False for r in failing_result.runs)
