@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 import numpy as np
+import numpy.typing as npt
 
 from odocov.cli.options import (
     IntRange,
@@ -35,6 +36,37 @@ from odocov.report.text import linearisation_notes, method_notes, replay_summary
 
 #: Files written into --out.
 OUT_FILES = ("track.csv", "track.png", "report.json")
+
+#: About how many poses the drawn path of track.png has at most (a finer path adds
+#: nothing visible).
+DRAWN_POSES = 4000
+
+
+def drawing_every(every: int, steps: int) -> int:
+    """The step of the track to replay: fine enough to draw, and a divisor of ``every``.
+
+    track.png draws the path through every kept pose, so it must not be thinned as
+    far as ``--every`` thins track.csv; the table's rows are then a subset of the
+    drawn track's (see :func:`table_rows`).
+
+    Args:
+        every: the step of track.csv's rows (``--every``).
+        steps: about how many steps the run has (its wheel samples).
+    """
+    wanted = max(1, -(-steps // DRAWN_POSES))
+    return max(d for d in range(1, min(every, wanted) + 1) if every % d == 0)
+
+
+def table_rows(poses: int, draw_every: int, every: int) -> npt.NDArray[np.intp]:
+    """Which rows of a track kept every ``draw_every`` steps are track.csv's rows.
+
+    Row i of the track is step i * draw_every, except the last, which is the last
+    step and is always kept.
+    """
+    index = np.arange(poses)
+    keep = (index * draw_every) % every == 0
+    keep[-1] = True
+    return np.flatnonzero(keep)
 
 
 @click.command()
@@ -104,7 +136,7 @@ def replay(
             method,
             integration=integration,
             start=start,
-            track_every=None if out_dir is None else every,
+            track_every=None if out_dir is None else drawing_every(every, len(data.wheels)),
         )
         check_replay_finite(result, data, params)
     notes = [
@@ -125,10 +157,12 @@ def replay(
         from odocov.report.plots import replay_png  # matplotlib only when a figure is wanted
 
         track = result.track
-        plan.write(out_dir / "track.csv", track_csv(result.track_t_s, track.pose, track.cov))
+        rows = table_rows(len(result.track_t_s), drawing_every(every, len(data.wheels)), every)
+        table = track_csv(result.track_t_s[rows], track.pose[rows], track.cov[rows])
+        plan.write(out_dir / "track.csv", table)
         png, problem = None, ""
         try:
-            png = replay_png(result)
+            png = replay_png(result, fixes_xy=data.fixes.pose[:, :2] if data.fixes else None)
         except Exception as err:  # a figure must not cost the other outputs
             if debugging():
                 raise

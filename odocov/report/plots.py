@@ -1,11 +1,18 @@
 """Figures of ``odocov verify`` and ``replay``, rendered with matplotlib's Agg canvas to PNG bytes.
 
-- :func:`path_png`: the odometric path with confidence ellipses along it (seed Fig. 12);
+The paper is De Cecco, Baglivo & Angrilli (IEEE TIM 2007); C_odo is the propagated
+covariance of the odometric pose, C_fix the covariance of a reference fix.
+
+- :func:`path_png`: the odometric path with confidence ellipses along it (the paper's
+  Fig. 12) and the ellipse its endpoint was tested against;
 - :func:`endpoints_png`: endpoint innovations of all runs against their ellipses,
-  in millimetres and whitened (seed Figs. 11 and 13);
+  in millimetres and whitened (the paper's Figs. 11 and 13);
 - :func:`d2_png`: the endpoint d2 of all runs against the chi-square distribution;
 - :func:`track_png`: one replayed track with its ellipses (``odocov replay --out``;
   :func:`replay_png` draws it for a :class:`~odocov.replay.Replay`).
+
+``track_figure``, ``path_figure`` and ``endpoints_figure`` give the matplotlib Figure
+itself (what the tests look into).
 
 matplotlib is imported inside the functions (it is slow to import and only reports
 need it), figures are built on an Agg canvas without pyplot (no global state), and
@@ -20,6 +27,7 @@ from __future__ import annotations
 import io
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import PurePath
 from typing import TYPE_CHECKING
 
@@ -33,11 +41,21 @@ from odocov.verify import DOF_XY, RunCheck
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
+    from matplotlib.cm import ScalarMappable
     from matplotlib.figure import Figure
 
 FloatArray = npt.NDArray[np.float64]
 
-__all__ = ["d2_png", "endpoints_png", "path_png", "replay_png", "track_png"]
+__all__ = [
+    "d2_png",
+    "endpoints_figure",
+    "endpoints_png",
+    "path_figure",
+    "path_png",
+    "replay_png",
+    "track_figure",
+    "track_png",
+]
 
 #: Colours (matplotlib's tab palette): inside, outside, ellipses, other runs.
 INSIDE = "tab:blue"
@@ -103,40 +121,77 @@ def _pin(points: FloatArray, limit: float) -> tuple[FloatArray, npt.NDArray[np.b
     return pinned, beyond
 
 
-def _short(source: str, width: int = 40) -> str:
+def _short(source: str, parts: int = 2, width: int = 48) -> str:
+    """The last ``parts`` components of a log's path (what tells runs apart), for a legend."""
     source = printable(source)  # a file name that is not UTF-8 cannot be drawn
-    return source if len(source) <= width else "…" + source[-(width - 1) :]
+    name = "/".join(PurePath(source).parts[-parts:]) or source
+    return name if len(name) <= width else "…" + name[-(width - 1) :]
+
+
+@dataclass(frozen=True)
+class _Ellipses:
+    """What :func:`_draw_ellipses` drew: the magnification and the colour scale by time."""
+
+    factor: float
+    colours: ScalarMappable
+
+
+def _magnification(xy: FloatArray, semi_major: FloatArray) -> float:
+    """A round factor that makes the ellipses along a path metres long visible.
+
+    The typical (median) ellipse is made about 8 % of the path's extent, but the
+    largest at most 25 % of it; never below 1 (true scale).
+    """
+    extent = max(float(np.ptp(xy[:, 0])), float(np.ptp(xy[:, 1])), 1e-3)
+    largest, typical = float(np.max(semi_major)), float(np.median(semi_major))
+    if not largest > 0:
+        return 1.0
+    raw = 0.25 * extent / largest
+    if typical > 0:
+        raw = min(raw, 0.08 * extent / typical)
+    return _nice_factor(raw)
 
 
 def _draw_ellipses(
-    ax: Axes, xy: FloatArray, covs: FloatArray, confidence: float, count: int
-) -> float:
-    """About ``count`` confidence ellipses of C along a track; returns their magnification.
+    ax: Axes,
+    xy: FloatArray,
+    covs: FloatArray,
+    times: FloatArray,
+    confidence: float,
+    count: int,
+) -> _Ellipses:
+    """About ``count`` confidence ellipses of C_odo along a track, coloured by time.
 
-    Ellipses too small to see on a path metres long are magnified by a round factor,
-    which the legend states.
+    Ellipses too small to see on a path metres long are magnified about their centres
+    by a round factor, which the legend states; the colour (by time) tells the legs of
+    a path that runs back over itself apart. The last pose always gets its ellipse.
     """
+    from matplotlib.cm import ScalarMappable
     from matplotlib.collections import LineCollection
+    from matplotlib.colors import Normalize
 
     idx = _spread(xy.shape[0] - 1, count) + 1  # skip the start: C_0 only
     outlines = [_ellipse_points(covs[i, :2, :2], confidence) for i in idx]
-    a_max = max(float(np.max(np.hypot(o[:, 0], o[:, 1]))) for o in outlines)
-    extent = max(float(np.ptp(xy[:, 0])), float(np.ptp(xy[:, 1])), 1e-3)
-    factor = _nice_factor(0.07 * extent / a_max) if a_max > 0 else 1.0
-    ax.add_collection(
-        LineCollection(
-            [xy[i] + factor * o for i, o in zip(idx, outlines, strict=True)],
-            colors=ELLIPSE,
-            linewidths=1.2,
-            label=f"{percent(confidence)} ellipses of C_odo"
-            + (f", magnified ×{factor:g}" if factor != 1 else ""),
-            zorder=3,
-        )
+    semi_major = np.array([float(np.max(np.hypot(o[:, 0], o[:, 1]))) for o in outlines])
+    factor = _magnification(xy, semi_major)
+    norm = Normalize(float(times[0]), float(max(times[-1], times[0] + 1e-9)))
+    colours = ScalarMappable(norm=norm, cmap="viridis")
+    lines = LineCollection(
+        [xy[i] + factor * o for i, o in zip(idx, outlines, strict=True)],
+        cmap=colours.get_cmap(),
+        norm=norm,
+        linewidths=1.2,
+        label=f"{percent(confidence)} ellipses of C_odo"
+        + (f", magnified ×{factor:g}" if factor != 1 else "")
+        + ", coloured by time",
+        zorder=3,
     )
-    return factor
+    lines.set_array(times[idx])
+    ax.add_collection(lines)
+    return _Ellipses(factor, colours)
 
 
-def _finish_path_axes(ax: Axes, title: str) -> None:
+def _finish_path_axes(fig: Figure, ax: Axes, title: str, colours: ScalarMappable) -> None:
     ax.set_aspect("equal", adjustable="datalim")
     ax.autoscale_view()
     ax.margins(0.08)
@@ -144,7 +199,79 @@ def _finish_path_axes(ax: Axes, title: str) -> None:
     ax.set_ylabel("y [m]")
     ax.grid(True, lw=0.4, alpha=0.6)
     ax.set_title(title)
-    ax.legend(loc="best", fontsize="small", framealpha=0.85)
+    fig.colorbar(colours, ax=ax, label="time of the ellipse [s]", fraction=0.04, pad=0.02)
+    # Below the axes, so that it never covers a trace; labels are never cut.
+    ax.legend(
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.1),
+        ncol=2,
+        fontsize="small",
+        frameon=False,
+    )
+
+
+def _end_ellipse(
+    ax: Axes, centre: FloatArray, cov_xy: FloatArray, confidence: float, factor: float,
+    *, colour: str, label: str,
+) -> None:  # fmt: skip
+    """The ellipse at the end, drawn over the markers so that nothing hides it."""
+    outline = centre + factor * _ellipse_points(cov_xy, confidence, points=145)
+    ax.plot(outline[:, 0], outline[:, 1], color=colour, lw=1.8, label=label, zorder=6)
+
+
+def track_figure(
+    track_pose: FloatArray,
+    track_cov: FloatArray,
+    *,
+    title: str,
+    track_t_s: FloatArray | None = None,
+    fixes_xy: FloatArray | None = None,
+    confidence: float = 0.95,
+    ellipses: int = 12,
+) -> Figure:
+    """One replayed track with confidence ellipses along it (the paper's Fig. 12), for ``replay``.
+
+    The path is drawn through every pose given (pass the track at full resolution,
+    not thinned for a table); the ellipses are about ``ellipses`` of them, coloured by
+    time and magnified when they would be too small to see (the legend says by how
+    much); the ellipse at the end is drawn in black over the markers; reference fixes
+    are drawn where they are.
+
+    Args:
+        track_pose: (T, 3) poses along the track, T >= 2.
+        track_cov: (T, 3, 3) their covariances.
+        title: the figure's title.
+        track_t_s: (T,) their times [s]; None: the pose index stands for the time.
+        fixes_xy: (M, 2) positions of reference fixes [m] (NaN where unknown), or None.
+        confidence: probability of the ellipses.
+        ellipses: about how many ellipses along the track.
+    """
+    if track_pose.shape[0] < 2:
+        raise ValueError("a track needs at least two poses")
+    times = np.arange(track_pose.shape[0], dtype=np.float64) if track_t_s is None else track_t_s
+    fig = _figure(8.0, 6.6, left=0.09, right=0.9, bottom=0.2, top=0.93)
+    ax = fig.add_subplot()
+    xy = track_pose[:, :2]
+    ax.plot(xy[:, 0], xy[:, 1], color=INSIDE, lw=1.4, label="odometry", zorder=2)
+    drawn = _draw_ellipses(ax, xy, track_cov, times, confidence, ellipses)
+    factor = drawn.factor
+    if fixes_xy is not None:
+        known = np.all(np.isfinite(fixes_xy), axis=1)
+        if np.any(known):
+            ax.plot(
+                fixes_xy[known, 0], fixes_xy[known, 1], "k+", ms=9, mew=1.4, ls="none",
+                label="reference fixes" + (" (true positions)" if factor != 1 else ""),
+                zorder=4,
+            )  # fmt: skip
+    ax.plot(*xy[0], "ko", ms=6, mfc="none", label="start", zorder=5)
+    ax.plot(*xy[-1], "k.", ms=5, label="end", zorder=5)
+    magnified = f" (×{factor:g})" if factor != 1 else ""
+    _end_ellipse(
+        ax, xy[-1], track_cov[-1, :2, :2], confidence, factor, colour="k",
+        label=f"{percent(confidence)} ellipse at the end{magnified}",
+    )  # fmt: skip
+    _finish_path_axes(fig, ax, title, drawn.colours)
+    return fig
 
 
 def track_png(
@@ -152,60 +279,58 @@ def track_png(
     track_cov: FloatArray,
     *,
     title: str,
+    track_t_s: FloatArray | None = None,
+    fixes_xy: FloatArray | None = None,
     confidence: float = 0.95,
     ellipses: int = 12,
     dpi: int = 120,
 ) -> bytes:
-    """One replayed track with confidence ellipses along it (seed Fig. 12), for ``replay``.
-
-    Args:
-        track_pose: (T, 3) poses along the track, T >= 2.
-        track_cov: (T, 3, 3) their covariances.
-        title: the figure's title.
-        confidence: probability of the ellipses.
-        ellipses: about how many ellipses along the track.
-        dpi: resolution of the PNG.
-    """
-    if track_pose.shape[0] < 2:
-        raise ValueError("a track needs at least two poses")
-    fig = _figure(7.5, 6.0)
-    ax = fig.add_subplot()
-    xy = track_pose[:, :2]
-    ax.plot(xy[:, 0], xy[:, 1], color=INSIDE, lw=1.6, label="odometry")
-    _draw_ellipses(ax, xy, track_cov, confidence, ellipses)
-    ax.plot(*xy[0], "ko", ms=5, mfc="none", label="start", zorder=4)
-    ax.plot(*xy[-1], "ks", ms=5, mfc="none", label="end", zorder=4)
-    _finish_path_axes(ax, title)
-    return _png(fig, dpi)
+    """:func:`track_figure` as PNG bytes at ``dpi`` dots per inch."""
+    return _png(
+        track_figure(
+            track_pose,
+            track_cov,
+            title=title,
+            track_t_s=track_t_s,
+            fixes_xy=fixes_xy,
+            confidence=confidence,
+            ellipses=ellipses,
+        ),
+        dpi,
+    )
 
 
-def replay_png(result: Replay) -> bytes | None:
+def replay_png(result: Replay, fixes_xy: FloatArray | None = None) -> bytes | None:
     """The track of a replay (:func:`track_png`); None without a track of two poses or more."""
     if result.track is None or result.track.pose.shape[0] < 2:
         return None  # a run of no steps has no path to draw
     title = f"{printable(PurePath(result.source).name)}: odometry, {result.method.value} method"
-    return track_png(result.track.pose, result.track.cov, title=title)
+    return track_png(
+        result.track.pose, result.track.cov, title=title, track_t_s=result.track_t_s,
+        fixes_xy=fixes_xy,
+    )  # fmt: skip
 
 
-def path_png(
+def path_figure(
     runs: Sequence[RunCheck],
     *,
     ellipses: int = 12,
     max_tracks: int = 300,
-    dpi: int = 120,
-) -> bytes:
-    """The odometric path with confidence ellipses along it (seed Fig. 12).
+) -> Figure:
+    """The odometric path with confidence ellipses along it (the paper's Fig. 12).
 
     Of the runs with a track, the one with the largest endpoint d2 is drawn with
-    its ellipses of C_odo (magnified by a round factor when they would be too small
-    to see on a path metres long; the factor is in the legend) and its reference
-    fixes; the tracks of the other runs are drawn thin behind it.
+    its ellipses of C_odo along the path (magnified by a round factor when they would
+    be too small to see on a path metres long; the factor is in the legend), its
+    reference fixes (drawn at odometry + factor x innovation, so that they sit against
+    the magnified ellipses as the real fixes sit against the real ones) and the ellipse
+    the endpoint was tested against, C_odo + C_fix (red when the fix is outside); the
+    tracks of the other runs are drawn thin behind it.
 
     Args:
         runs: checked runs; those with a track (``check_run(track_points=...)``) are drawn.
         ellipses: about how many ellipses along the shown run.
         max_tracks: draw at most this many tracks (evenly chosen).
-        dpi: resolution of the PNG.
 
     Raises:
         ValueError: no run has a track.
@@ -218,44 +343,65 @@ def path_png(
     # The run with the largest endpoint d2 is the one worth a look (the first of equals).
     worst = int(np.argmax([r.d2 for r in tracked]))
     shown = tracked[worst]
-    fig = _figure(7.5, 6.0)
+    fig = _figure(8.0, 6.6, left=0.09, right=0.9, bottom=0.2, top=0.93)
     ax = fig.add_subplot()
     others = [tracked[i] for i in _spread(len(tracked), max_tracks) if i != worst]
     if others:
+        drawn_of = (
+            f"{len(others)} of {len(tracked) - 1} drawn"
+            if len(others) < len(tracked) - 1
+            else f"{len(others)}"
+        )
         lines = LineCollection(
             [r.track_pose[:, :2] for r in others],
             colors=OTHERS,
             linewidths=0.8,
-            alpha=_alpha_for(len(others)),
-            label=f"odometry, {len(others)} other run{'s' if len(others) > 1 else ''}",
+            alpha=float(np.clip(6.0 / math.sqrt(len(others)), 0.2, 0.8)),
+            label=f"odometry of the other runs ({drawn_of})",
             zorder=1,
         )
         ax.add_collection(lines)
     xy = shown.track_pose[:, :2]
-    label = f"odometry ({_short(shown.source)}"
-    label += ", largest endpoint d²)" if len(tracked) > 1 else ")"
-    ax.plot(xy[:, 0], xy[:, 1], color=INSIDE, lw=1.6, label=label)
+    label = f"odometry of {_short(shown.source)}"
+    label += " (largest endpoint d²)" if len(tracked) > 1 else ""
+    ax.plot(xy[:, 0], xy[:, 1], color=INSIDE, lw=1.6, label=label, zorder=2)
 
-    factor = _draw_ellipses(ax, xy, shown.track_cov, shown.confidence, ellipses)
-    # Fixes drawn at odometry + factor * innovation, so they sit against the magnified
-    # ellipses as the real fixes sit against the real ones.
+    drawn = _draw_ellipses(ax, xy, shown.track_cov, shown.track_t_s, shown.confidence, ellipses)
+    factor = drawn.factor
+    times = f" ×{factor:g}" if factor != 1 else ""
     ref = shown.fixes.odometry[:, :2] + factor * shown.fixes.innovation[:, :2]
     ax.plot(
-        ref[:, 0],
-        ref[:, 1],
-        "k+",
-        ms=9,
-        mew=1.4,
-        ls="none",
-        label="reference fixes" + (f" (offset from odometry ×{factor:g})" if factor != 1 else ""),
+        ref[:-1, 0], ref[:-1, 1], "k+", ms=9, mew=1.4, ls="none",
+        label="reference fixes" + (f" (offset from odometry{times})" if factor != 1 else ""),
         zorder=4,
-    )
-    ax.plot(*shown.start.pose[:2], "ko", ms=5, mfc="none", label="start", zorder=4)
+    )  # fmt: skip
+    end = shown.endpoint
+    colour = "k" if end.inside else OUTSIDE
+    ax.plot(
+        *ref[-1], "+", color=colour, ms=12, mew=2.0, ls="none",
+        label="endpoint fix, " + ("inside" if end.inside else "outside"), zorder=7,
+    )  # fmt: skip
+    ax.plot(*shown.start.pose[:2], "ko", ms=6, mfc="none", label="start", zorder=5)
+    _end_ellipse(
+        ax, end.odometry[:2], end.cov_test[:2, :2], shown.confidence, factor, colour=colour,
+        label=f"{percent(shown.confidence)} ellipse of the endpoint test, C_odo + C_fix{times}",
+    )  # fmt: skip
     title = f"Odometric path, {shown.method.value} method"
     if len(tracked) > 1:
         title += f" ({len(tracked)} runs)"
-    _finish_path_axes(ax, title)
-    return _png(fig, dpi)
+    _finish_path_axes(fig, ax, title, drawn.colours)
+    return fig
+
+
+def path_png(
+    runs: Sequence[RunCheck],
+    *,
+    ellipses: int = 12,
+    max_tracks: int = 300,
+    dpi: int = 120,
+) -> bytes:
+    """:func:`path_figure` as PNG bytes at ``dpi`` dots per inch."""
+    return _png(path_figure(runs, ellipses=ellipses, max_tracks=max_tracks), dpi)
 
 
 def _whiten(e: FloatArray, s: FloatArray) -> FloatArray:
@@ -322,14 +468,15 @@ def _limit(pts: FloatArray, floor: float) -> float:
     return max(floor, 1.1 * spread, 1e-12)
 
 
-def endpoints_png(runs: Sequence[RunCheck], *, max_ellipses: int = 100, dpi: int = 120) -> bytes:
-    """Endpoint innovations of all runs against their ellipses (seed Figs. 11 and 13).
+def endpoints_figure(runs: Sequence[RunCheck], *, max_ellipses: int = 100) -> Figure:
+    """Endpoint innovations of all runs against their ellipses (the paper's Figs. 11 and 13).
 
-    Left: e_xy = fix - odometry in millimetres with each run's confidence ellipse of
-    C_odo + C_fix (thin; at most ``max_ellipses``) and, for several runs, the
-    ellipse of their mean test covariance. Right: the whitened innovations
-    S^-1/2 e_xy against the circle of radius sqrt(chi2_2(p)), comparable across runs
-    of different paths.
+    Left: e_xy = fix - odometry in millimetres with each run's own confidence ellipse
+    of its test covariance S = C_odo + C_fix (thin; at most ``max_ellipses``; red for
+    the runs outside, so that each red cross has its red ellipse). No mean ellipse:
+    over runs of different paths it would mean nothing. Right: the whitened
+    innovations S^-1/2 e_xy against the circle of radius sqrt(chi2_2(p)), where every
+    run is tested against the same circle.
 
     Raises:
         ValueError: no runs.
@@ -349,34 +496,32 @@ def endpoints_png(runs: Sequence[RunCheck], *, max_ellipses: int = 100, dpi: int
     ax_mm, ax_w = fig.subplots(1, 2)
     chosen = _spread(n, max_ellipses)
     outlines = [1e3 * _ellipse_points(s_xy[i], confidence) for i in chosen]
-    mean_outline = 1e3 * _ellipse_points(np.mean(s_xy, axis=0), confidence)
-    if n > 1:
+    alpha = 1.0 if n == 1 else max(_alpha_for(len(outlines)), 0.25)
+    for mask, colour, what in (
+        (inside[chosen], ELLIPSE, "inside"),
+        (~inside[chosen], OUTSIDE, "outside"),
+    ):
+        drawn = [o for o, keep in zip(outlines, mask, strict=True) if keep]
+        if not drawn:
+            continue
+        many = f"{len(drawn)} runs {what}" if n > 1 else f"the run, {what}"
+        if n > 1 and len(outlines) < n:
+            many += f", of {len(outlines)} drawn"
         ax_mm.add_collection(
             LineCollection(
-                outlines,
-                colors=ELLIPSE,
-                linewidths=0.7,
-                alpha=_alpha_for(len(outlines)),
-                label=f"ellipse of each run ({len(outlines)} drawn)",
+                drawn,
+                colors=colour,
+                linewidths=1.6 if n == 1 else 0.7,
+                alpha=alpha,
+                label=f"{percent(confidence)} ellipse of C_odo + C_fix ({many})",
                 zorder=1,
             )
         )
-    ax_mm.plot(
-        mean_outline[:, 0],
-        mean_outline[:, 1],
-        color="k" if n > 1 else ELLIPSE,
-        lw=1.6,
-        label=f"{percent(confidence)} ellipse of "
-        + ("mean C_odo + C_fix" if n > 1 else "C_odo + C_fix"),
-        zorder=2,
-    )
-    reach = max(
-        float(np.max(np.abs(np.concatenate(outlines)))), float(np.max(np.abs(mean_outline)))
-    )
+    reach = float(np.max(np.abs(np.concatenate(outlines))))
     _scatter_runs(ax_mm, e_mm, inside, _limit(e_mm, 1.15 * reach))
     ax_mm.set_xlabel("Δx = x_ref − x_odo [mm]")
     ax_mm.set_ylabel("Δy = y_ref − y_odo [mm]")
-    ax_mm.set_title("Endpoint innovation")
+    ax_mm.set_title("Endpoint innovation, each run against its own ellipse")
     ax_mm.legend(loc="upper left", fontsize="small", framealpha=0.85)
 
     z = _whiten(e_mm * 1e-3, s_xy)
@@ -395,7 +540,12 @@ def endpoints_png(runs: Sequence[RunCheck], *, max_ellipses: int = 100, dpi: int
     ax_w.set_ylabel("whitened Δ along y [1]")
     ax_w.set_title(f"Whitened: {int(inside.sum())} of {n} inside ({percent(float(inside.mean()))})")
     ax_w.legend(loc="upper left", fontsize="small", framealpha=0.85)
-    return _png(fig, dpi)
+    return fig
+
+
+def endpoints_png(runs: Sequence[RunCheck], *, max_ellipses: int = 100, dpi: int = 120) -> bytes:
+    """:func:`endpoints_figure` as PNG bytes at ``dpi`` dots per inch."""
+    return _png(endpoints_figure(runs, max_ellipses=max_ellipses), dpi)
 
 
 def _chi2_2_cdf(x: npt.ArrayLike) -> FloatArray:
@@ -420,7 +570,8 @@ def d2_png(runs: Sequence[RunCheck], *, alpha: float = 0.05, dpi: int = 120) -> 
     """The endpoint d2 of all runs against the chi-square distribution with 2 dof.
 
     Left: the empirical CDF of the endpoint d2 (and of the d2 at every compared fix,
-    when runs have more than one) against the chi2_2 CDF, with the DKW band at
+    when runs have more than one) against the chi2_2 CDF, with the Dvoretzky-Kiefer-
+    Wolfowitz band (where the empirical CDF of n draws from chi2_2 lies) at
     1 - ``alpha`` for n runs, on a logarithmic d2 axis. Right: the histogram of the
     endpoint d2 (a rug of the values for fewer than 20 runs) against the chi2_2
     density; values beyond the axis are counted.
@@ -438,7 +589,7 @@ def d2_png(runs: Sequence[RunCheck], *, alpha: float = 0.05, dpi: int = 120) -> 
     finite = d2[np.isfinite(d2)]
     anees = float(np.mean(d2))
 
-    fig = _figure(11.5, 4.8, left=0.065, right=0.985, bottom=0.11, top=0.92, wspace=0.16)
+    fig = _figure(11.5, 5.6, left=0.065, right=0.985, bottom=0.25, top=0.93, wspace=0.16)
     ax_cdf, ax_pdf = fig.subplots(1, 2)
 
     positive = finite[finite > 0]
@@ -455,7 +606,7 @@ def d2_png(runs: Sequence[RunCheck], *, alpha: float = 0.05, dpi: int = 120) -> 
             color="k",
             alpha=0.1,
             lw=0,
-            label=f"{percent(1 - alpha)} band for {n} runs (DKW)",
+            label=f"{percent(1 - alpha)} band for {n} runs (Dvoretzky–Kiefer–Wolfowitz)",
         )
     if all_d2.shape[0] > n:
         x_all, f_all = _ecdf(all_d2)
@@ -490,7 +641,8 @@ def d2_png(runs: Sequence[RunCheck], *, alpha: float = 0.05, dpi: int = 120) -> 
     ax_cdf.set_ylabel("fraction of runs with d² ≤ value")
     ax_cdf.set_title("Empirical CDF against χ² with 2 dof")
     ax_cdf.grid(True, lw=0.3, alpha=0.5)
-    ax_cdf.legend(loc="upper left", fontsize="small", framealpha=0.85)
+    below = {"loc": "upper center", "bbox_to_anchor": (0.5, -0.13), "ncol": 2, "frameon": False}
+    ax_cdf.legend(fontsize="small", **below)  # below the axes: never over a curve
 
     top = max(1.6 * threshold, 1.05 * float(np.quantile(finite, 0.99)) if finite.size else 0.0)
     x_pdf = np.linspace(0.0, top, 300)
@@ -521,11 +673,14 @@ def d2_png(runs: Sequence[RunCheck], *, alpha: float = 0.05, dpi: int = 120) -> 
                     linewidths=2,
                     label=f"endpoint d², {label} ({int(mask.sum())})",
                 )
-    ax_pdf.axvline(threshold, color=OUTSIDE, ls=":", lw=1.2, label="limit of the ellipse")
+    ax_pdf.axvline(
+        threshold, color=OUTSIDE, ls=":", lw=1.2,
+        label=f"{percent(confidence)} limit χ²₂({confidence:g}) = {threshold:.3f}",
+    )  # fmt: skip
     ax_pdf.set_xlim(0.0, top)
-    # Keep the histogram visible when it lies far from the density (an overconfident set).
+    # The whole density (its peak is 1/2 at 0) and the whole histogram, whichever is taller.
     peak = float(np.max(heights)) if heights.size else 0.0
-    ax_pdf.set_ylim(-0.03 if n < 20 else 0.0, 1.1 * max(peak, float(_chi2_2_pdf(0.02 * top))))
+    ax_pdf.set_ylim(-0.03 if n < 20 else 0.0, 1.08 * max(peak, float(_chi2_2_pdf(0.0))))
     ax_pdf.set_xlabel("d² (x–y) [1]")
     ax_pdf.set_ylabel("density [1]")
     anees_text = "inf" if not math.isfinite(anees) else f"{anees:.3g}"
@@ -542,5 +697,5 @@ def d2_png(runs: Sequence[RunCheck], *, alpha: float = 0.05, dpi: int = 120) -> 
             color=OUTSIDE,
         )
     ax_pdf.grid(True, lw=0.3, alpha=0.5)
-    ax_pdf.legend(loc="upper right", fontsize="small", framealpha=0.85)
+    ax_pdf.legend(fontsize="small", **below)
     return _png(fig, dpi)

@@ -496,3 +496,31 @@ def test_replay_help() -> None:
     assert result.exit_code == 0
     for flag in ("--params", "--method", "--json", "--out", "--every", "--start", "--force"):
         assert flag in result.stdout
+
+
+# --- the drawn track and the table's rows --------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("every", "steps"), [(1, 10), (10, 95), (10, 10**6), (7, 10**6), (64, 10**7), (1, 10**7)]
+)
+def test_the_drawn_track_divides_the_table_step(every: int, steps: int) -> None:
+    from odocov.cli.replay import DRAWN_POSES, drawing_every
+
+    d = drawing_every(every, steps)
+    assert every % d == 0  # the table's rows are rows of the drawn track
+    assert d <= max(1, math.ceil(steps / DRAWN_POSES))  # not coarser than needed to draw
+    if every <= math.ceil(steps / DRAWN_POSES):
+        assert d == every  # no finer than the table when the table is fine enough
+
+
+@pytest.mark.parametrize("every", [1, 3, 10, 95, 200])
+def test_the_table_rows_are_every_nth_step_and_the_last(every: int) -> None:
+    from odocov.cli.replay import drawing_every, table_rows
+
+    for steps in (95, 12_345, 100_000):
+        d = drawing_every(every, steps)
+        track_steps = np.unique(np.append(np.arange(0, steps + 1, d), steps))  # replay's rule
+        rows = table_rows(len(track_steps), d, every)
+        expected = np.unique(np.append(np.arange(0, steps + 1, every), steps))
+        np.testing.assert_array_equal(track_steps[rows], expected)

@@ -105,3 +105,95 @@ def test_fixes_without_heading_are_drawn(mixed_result: VerifyResult, tmp_path: P
     # The figures are of the x-y test, which every compared fix has.
     for name, render in FIGURES.items():
         check_png(render(mixed_result.runs), tmp_path / f"{name}.png")
+
+
+# --- what the figures draw ----------------------------------------------------------------
+
+
+def artists(fig: object) -> dict[str, object]:
+    """The labelled artists of a figure's first axes: label -> artist (legend entries)."""
+    from matplotlib.figure import Figure
+
+    assert isinstance(fig, Figure)
+    ax = fig.axes[0]
+    found: dict[str, object] = {}
+    for artist in [*ax.lines, *ax.collections]:
+        label = str(artist.get_label())
+        if not label.startswith("_"):
+            found[label] = artist
+    return found
+
+
+def labelled(found: dict[str, object], start: str) -> object:
+    (match,) = [a for label, a in found.items() if label.startswith(start)]
+    return match
+
+
+def test_the_track_figure_draws_every_pose_and_the_fixes() -> None:
+    from matplotlib.lines import Line2D
+
+    t = np.linspace(0.0, 10.0, 501)
+    pose = np.stack((np.cos(t / 10 * math.pi), np.sin(t / 10 * math.pi), t), axis=1)
+    cov = np.tile(np.diag([1e-6, 4e-6, 1e-6]), (t.size, 1, 1)) * (1 + t)[:, None, None]
+    fixes = np.array([[1.0, 0.0], [0.0, 1.0], [np.nan, np.nan]])
+    fig = plots.track_figure(pose, cov, title="arc", track_t_s=t, fixes_xy=fixes)
+    found = artists(fig)
+    path = labelled(found, "odometry")
+    assert isinstance(path, Line2D)
+    np.testing.assert_array_equal(
+        np.asarray(path.get_xydata(), dtype=np.float64), pose[:, :2]
+    )  # every pose, not thinned
+    marks = labelled(found, "reference fixes")
+    assert isinstance(marks, Line2D)
+    np.testing.assert_array_equal(
+        np.asarray(marks.get_xydata(), dtype=np.float64), fixes[:2]
+    )  # the unknown one left out
+    # The end ellipse is C at the end, magnified by the factor the legend states.
+    end = labelled(found, "95 % ellipse at the end")
+    assert isinstance(end, Line2D)
+    label = str(end.get_label())
+    factor = float(label.split("×")[1].rstrip(")")) if "×" in label else 1.0
+    outline = np.asarray(end.get_xydata(), dtype=np.float64) - pose[-1, :2]
+    semi_major = float(np.max(np.hypot(outline[:, 0], outline[:, 1])))
+    expected = factor * math.sqrt(
+        5.991464547107979 * float(np.linalg.eigvalsh(cov[-1, :2, :2])[-1])
+    )
+    assert semi_major == pytest.approx(expected, rel=1e-3)
+    assert factor > 1  # mm-sized ellipses on a path of metres are magnified
+    assert f"magnified ×{factor:g}" in " ".join(found)
+
+
+def test_the_path_figure_draws_the_tested_ellipse(failing_result: VerifyResult) -> None:
+    from matplotlib.lines import Line2D
+
+    fig = plots.path_figure(failing_result.runs)
+    found = artists(fig)
+    shown = max(failing_result.runs, key=lambda r: r.d2)
+    assert any(shown.source in label for label in found)
+    tested = labelled(found, "95 % ellipse of the endpoint test, C_odo + C_fix")
+    assert isinstance(tested, Line2D)
+    label = str(tested.get_label())
+    factor = float(label.split("×")[1]) if "×" in label else 1.0
+    end = shown.endpoint
+    outline = (np.asarray(tested.get_xydata(), dtype=np.float64) - end.odometry[:2]) / factor
+    # Every point of the outline lies on the 95 % contour of C_odo + C_fix (what was tested).
+    s_inv = np.linalg.inv(end.cov_test[:2, :2])
+    d2 = np.einsum("ni,ij,nj->n", outline, s_inv, outline)
+    np.testing.assert_allclose(d2, 5.991464547107979, rtol=1e-6)
+    fix = labelled(found, "endpoint fix, outside" if not end.inside else "endpoint fix, inside")
+    assert isinstance(fix, Line2D)
+    offset = (np.asarray(fix.get_xydata(), dtype=np.float64)[0] - end.odometry[:2]) / factor
+    np.testing.assert_allclose(offset, end.innovation[:2], rtol=1e-9, atol=1e-12)
+
+
+def test_the_path_figure_says_how_many_other_runs_it_draws(large_result: VerifyResult) -> None:
+    found = artists(plots.path_figure(large_result.runs, max_tracks=300))
+    assert any(label.startswith("odometry of the other runs (") and "of 999 drawn" in label
+               for label in found)  # fmt: skip
+
+
+def test_the_endpoints_figure_has_no_mean_ellipse(failing_result: VerifyResult) -> None:
+    labels = " ".join(artists(plots.endpoints_figure(failing_result.runs)))
+    assert "mean" not in labels
+    outside = sum(not r.endpoint.inside for r in failing_result.runs)
+    assert f"({outside} runs outside" in labels
