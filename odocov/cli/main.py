@@ -46,7 +46,7 @@ COMMANDS = {
     "simulate": ("odocov.cli.simulate", "Simulate runs with known truth and write them to OUT."),
     "verify": (
         "odocov.cli.verify",
-        "Check the propagated uncertainty of LOG... against their reference fixes.",
+        "Check the uncertainty of LOG... against their reference fixes.",
     ),
 }
 

@@ -278,7 +278,8 @@ method_option = enum_option(
     "--method",
     "method",
     Method.EXACT,
-    "exact: first order with constant parameter errors; paper: the seed's eq. 4-5;"
+    "exact: first order with constant parameter errors; paper: the recursion of De Cecco,"
+    " Baglivo & Angrilli (IEEE TIM 2007), eq. 4-5;"
     " sigma: sigma points over the parameter errors (second-order mean and covariance).",
 )
 
@@ -290,7 +291,7 @@ integration_option = optional_enum_option(
     "integration",
     Integration,
     "How a control cycle's wheel travel becomes a pose increment: arc (the chord of the"
-    " arc the wheels roll on), midpoint (RK2) or euler (the seed's eq. 1)."
+    " arc the wheels roll on), midpoint (RK2) or euler (the paper's eq. 1)."
     "  [default: arc; euler for --method paper]",
 )
 

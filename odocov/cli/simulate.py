@@ -34,11 +34,16 @@ MAX_STEPS = 2_000_000
     "--path",
     "path_spec",
     required=True,
-    help="Path pieces, comma-separated: straight:L, arc:R:DEG, spin:DEG, fb:L (forward and "
-    "back), square:SIDE[:cw|ccw], random:N. Lengths in m, angles in degrees.",
+    help="Path pieces, comma-separated: straight:L (L < 0 drives backwards), arc:R:DEG"
+    " (DEG > 0 turns left, counter-clockwise), spin:DEG (on the spot, > 0 left), fb:L"
+    " (L forward, then back in reverse), square:SIDE[:cw|ccw] (default ccw), random:N"
+    " (N random pieces). Lengths in m, angles in degrees; the run starts at x = y = 0"
+    " facing +x.",
 )
-@click.option("--runs", type=IntRange(min=1), default=1, show_default=True)
-@click.option("--seed", type=IntRange(min=0), default=0, show_default=True, help="Random seed.")
+@click.option("--runs", type=IntRange(min=1), default=1, show_default=True,
+              help="How many runs; more than one go to OUT/run_000, OUT/run_001, ...")  # fmt: skip
+@click.option("--seed", type=IntRange(min=0), default=0, show_default=True,
+              help="Seed of the random generator (the same seed, the same runs).")  # fmt: skip
 @click.option("--rate", "rate_hz", type=FloatRange(min=0, min_open=True), default=50.0,
               show_default=True, help="Control rate [Hz].")  # fmt: skip
 @click.option("--speed", "speed_mps", type=FloatRange(min=0, min_open=True), default=0.3,
@@ -50,7 +55,9 @@ MAX_STEPS = 2_000_000
 @click.option("--fixed-params", is_flag=True,
               help="Use the nominal parameters as the truth (no draw).")  # fmt: skip
 @click.option("--no-model-noise", is_flag=True, help="No model noise on the true motion.")
-@click.option("--format", "fmt", type=click.Choice(LOG_FORMATS), default="csv", show_default=True)
+@click.option("--format", "fmt", type=click.Choice(LOG_FORMATS), default="csv", show_default=True,
+              help="How each run is written: a CSV log directory, an MCAP file, a ROS 2"
+              " sqlite3 bag or a ROS 1 bag.")  # fmt: skip
 @click.option("--encoder-shape", type=click.Choice(ENCODER_SHAPES), default="jointstate",
               show_default=True, help="Bags: a JointState or two Int32 tick topics.")  # fmt: skip
 @force_option

@@ -101,7 +101,7 @@ def verify(
     read_options: ReadOptions,
     force: bool,
 ) -> None:
-    """Check the propagated uncertainty of LOG... against their reference fixes.
+    """Check the uncertainty of LOG... against their reference fixes.
 
     Each run starts at its first reference fix (--start-heading gives a heading the
     fix does not know); at every later fix the odometric pose and covariance are
