@@ -223,3 +223,21 @@ def test_the_parser() -> None:
     first, second = console_blocks(text)
     assert first.steps == (Step(3, "echo a \\\n  b", ("a b",)), Step(6, "true", ()))
     assert first.not_run is None and second.not_run == "timing"
+
+
+def test_the_first_screen_has_the_two_set_up_commands() -> None:
+    """One command installs and runs the main job on a sample log, one runs the tests,
+    and CI runs the same test command."""
+    text = README.read_text("utf-8")
+    first_screen = text[: text.index("## Worked example")]
+    commands = re.findall(r"```sh\n(.*?)\n```", first_screen, re.S)
+    assert len(commands) == 2, commands
+    run, test = commands
+    venv = "python3 -m venv .venv && . .venv/bin/activate && "
+    assert run.startswith(venv + "python -m pip install . && odocov replay sample_logs/")
+    assert test.startswith(venv)
+    test_command = test.removeprefix(venv)
+    assert test_command in (REPO / ".ci" / "run").read_text("utf-8")
+    # The main job's command is the worked example's first, whose output the README shows.
+    first_step = next(s for b in console_blocks(text) for s in b.steps)
+    assert run.endswith(first_step.command)
