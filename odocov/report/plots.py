@@ -8,8 +8,8 @@ covariance of the odometric pose, C_fix the covariance of a reference fix.
 - :func:`endpoints_png`: endpoint innovations of all runs against their ellipses,
   in millimetres and whitened (the paper's Figs. 11 and 13);
 - :func:`d2_png`: the endpoint d2 of all runs against the chi-square distribution;
-- :func:`track_png`: one replayed track with its ellipses (``odocov replay --out``;
-  :func:`replay_png` draws it for a :class:`~odocov.replay.Replay`).
+- :func:`replay_png`: one replayed track with its ellipses (``odocov replay --out``;
+  :func:`track_figure` draws it from arrays).
 
 ``track_figure``, ``path_figure`` and ``endpoints_figure`` give the matplotlib Figure
 itself (what the tests look into).
@@ -54,7 +54,6 @@ __all__ = [
     "path_png",
     "replay_png",
     "track_figure",
-    "track_png",
 ]
 
 #: Colours (matplotlib's tab palette): inside, outside, ellipses, other runs.
@@ -274,41 +273,17 @@ def track_figure(
     return fig
 
 
-def track_png(
-    track_pose: FloatArray,
-    track_cov: FloatArray,
-    *,
-    title: str,
-    track_t_s: FloatArray | None = None,
-    fixes_xy: FloatArray | None = None,
-    confidence: float = 0.95,
-    ellipses: int = 12,
-    dpi: int = 120,
-) -> bytes:
-    """:func:`track_figure` as PNG bytes at ``dpi`` dots per inch."""
-    return _png(
-        track_figure(
-            track_pose,
-            track_cov,
-            title=title,
-            track_t_s=track_t_s,
-            fixes_xy=fixes_xy,
-            confidence=confidence,
-            ellipses=ellipses,
-        ),
-        dpi,
-    )
-
-
 def replay_png(result: Replay, fixes_xy: FloatArray | None = None) -> bytes | None:
-    """The track of a replay (:func:`track_png`); None without a track of two poses or more."""
+    """The track of a replay (:func:`track_figure`) as PNG bytes; None without a track of
+    two poses or more."""
     if result.track is None or result.track.pose.shape[0] < 2:
         return None  # a run of no steps has no path to draw
     title = f"{printable(PurePath(result.source).name)}: odometry, {result.method.value} method"
-    return track_png(
+    fig = track_figure(
         result.track.pose, result.track.cov, title=title, track_t_s=result.track_t_s,
         fixes_xy=fixes_xy,
     )  # fmt: skip
+    return _png(fig, dpi=120)
 
 
 def path_figure(

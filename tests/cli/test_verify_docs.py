@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -89,8 +90,17 @@ def test_the_install_step_installs_odocov_from_the_repository(ci_repo: Path) -> 
     for block in raw_yaml_blocks():
         (install,) = re.findall(r"python -m pip install .*", block)
         assert install == 'python -m pip install "$ODOCOV"', install
+    # The repository's files (a copy: a build writes build/ and *.egg-info beside them).
+    source = ci_repo.parent / "odocov-source"
+    source.mkdir()
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
+        if (DOC.parent / name).exists():
+            shutil.copy2(DOC.parent / name, source / name)
+    shutil.copytree(
+        DOC.parent / "odocov", source / "odocov", ignore=shutil.ignore_patterns("__pycache__")
+    )
     target = ci_repo.parent / "installed"
-    env = {**os.environ, "ODOCOV": f"odocov @ {DOC.parent.as_uri()}"}
+    env = {**os.environ, "ODOCOV": f"odocov @ {source.as_uri()}"}
     command = f'"{sys.executable}" -m pip install -q --no-deps --target "{target}" "$ODOCOV"'
     done = subprocess.run(
         ["bash", "-c", command],
