@@ -740,7 +740,7 @@ def d2_change_png(
     # The runs' panel gets a third of its height above the data for its legend (log scale).
     top = lo * (hi / lo) ** 1.5
 
-    fig = _figure(11.5, 4.8, left=0.065, right=0.985, bottom=0.12, top=0.87, wspace=0.18)
+    fig = _figure(11.5, 5.6, left=0.065, right=0.985, bottom=0.25, top=0.89, wspace=0.18)
     ax_runs, ax_cdf = fig.subplots(1, 2)
     x = np.arange(1, n + 1)
     shown_in = np.clip(np.nan_to_num(d2_in, posinf=hi), lo, hi)
@@ -815,7 +815,8 @@ def d2_change_png(
             zorder=3,
         )
     ax_cdf.axvline(threshold, color=OUTSIDE, ls=":", lw=1.2)
-    ax_cdf.legend(loc="upper left", fontsize="small", framealpha=0.85)
+    below = {"loc": "upper center", "bbox_to_anchor": (0.5, -0.13), "ncol": 2, "frameon": False}
+    ax_cdf.legend(fontsize="small", **below)  # below the axes: never over a curve
     fig.suptitle(
         "The calibration runs themselves (in-sample): held-out runs tell the coverage",
         fontsize="medium",
