@@ -21,11 +21,12 @@ from collections.abc import Iterator
 import numpy as np
 import numpy.typing as npt
 
+from odocov.datapath import Kept, propagate_log
 from odocov.errors import OdocovError
-from odocov.log import EncoderSamples, Log, StepSeries
+from odocov.log import Log, OdometryTrack, WheelStream, first_nonfinite
 from odocov.params import RobotParams
-from odocov.propagation import Integration, Method, Propagation
-from odocov.replay import Replay, replay
+from odocov.propagation import Integration, Method, Propagation, default_integration
+from odocov.replay import Replay, run_start
 from odocov.verify import RunCheck
 
 __all__ = [
@@ -60,20 +61,15 @@ def check_log_values(log: Log) -> None:
         NonFiniteError: naming the first encoder sample or fix, its time and the value.
     """
     wheels = log.wheels
-    if isinstance(wheels, EncoderSamples):
-        columns = {"t": wheels.t_s, "left": wheels.left, "right": wheels.right}
-        what = "encoder sample"
+    if isinstance(wheels, WheelStream):  # found when the stream was first read
+        bad, odometry = wheels.nonfinite, wheels.unit is None
     else:
-        columns = {"t": wheels.t_s, **{a: wheels.pose[:, i] for i, a in enumerate(_AXES)}}
-        what = "odometry pose"
-    table = np.column_stack(list(columns.values()))
-    bad_rows = np.flatnonzero(~np.isfinite(table).all(axis=1))
-    if bad_rows.size:
-        i = int(bad_rows[0])
-        column = int(np.argmin(np.isfinite(table[i])))
+        bad, odometry = first_nonfinite(wheels), isinstance(wheels, OdometryTrack)
+    if bad is not None:
+        what = "odometry pose" if odometry else "encoder sample"
         raise NonFiniteError(
-            f"{log.source}: {what} {i + 1} of {len(wheels)}{_at(wheels.t_s[i])}:"
-            f" {list(columns)[column]} is {float(table[i, column])!r}"
+            f"{log.source}: {what} {bad.index + 1} of {len(wheels)}{_at(bad.t_s)}:"
+            f" {bad.column} is {bad.value!r}"
         )
     fixes = log.fixes
     bad_pose = fixes.known & ~np.isfinite(fixes.pose)
@@ -113,30 +109,32 @@ def _first_nonfinite(
     method: Method,
     start_pose: npt.ArrayLike | None,
     integration: Integration | None = None,
-) -> tuple[int, StepSeries] | None:
-    """The first step k whose pose or covariance is not finite, with the run's steps."""
+) -> tuple[int, Kept] | None:
+    """The first step k whose pose or covariance is not finite, with the replay that kept it."""
+    start = run_start(log, start_pose)
+    scheme = default_integration(method) if integration is None else integration
+
+    def replayed(every: int | None = None, poses: tuple[int, int] | None = None) -> Kept:
+        return propagate_log(
+            log.wheels, params, method, integration=scheme, pose0=start.pose, cov0=start.cov,
+            t_start=start.t_s, at_times=np.zeros(0), track_every=every, keep_range=poses,
+        )  # fmt: skip
+
     stride = max(1, math.ceil(len(log.wheels) / _COARSE_POINTS))
     with np.errstate(all="ignore"):  # the overflow is what is looked for
-        coarse = replay(
-            log, params, method, integration=integration, start_pose=start_pose,
-            track_every=stride,
-        )  # fmt: skip
-        series, track = coarse.series, coarse.track
-        if track is None:  # replay keeps a track whenever track_every is given
+        coarse = replayed(every=stride)
+        if coarse.track is None:  # a track is kept whenever track_every is given
             return None
-        finite = _finite_rows(track)
+        finite = _finite_rows(coarse.prop.take(coarse.rows(coarse.track)))
         if finite.all():
             return None
         j = int(np.argmin(finite))
         if j == 0 or stride == 1:
-            return int(track.index[j]), series
-        lo, hi = int(track.index[j - 1]) + 1, int(track.index[j])
-        wanted = series.t_s[lo : hi + 1]
-        fine = replay(
-            log, params, method, integration=integration, start_pose=start_pose,
-            at_times=wanted,
-        )  # fmt: skip
-        return lo + int(np.argmin(_finite_rows(fine.at))), series
+            return int(coarse.track[j]), coarse
+        lo, hi = int(coarse.track[j - 1]) + 1, int(coarse.track[j])
+        fine = replayed(poses=(lo, hi))
+        poses = fine.prop.take(fine.rows(np.arange(lo, hi + 1)))
+        return lo + int(np.argmin(_finite_rows(poses))), fine
 
 
 def first_nonfinite_step(
@@ -158,8 +156,8 @@ def first_nonfinite_step(
     found = _first_nonfinite(log, params, method, start_pose, integration)
     if found is None:
         return None
-    k, series = found
-    return k, float(series.t_s[k])
+    k, kept = found
+    return k, float(kept.t_s[kept.rows([k])[0]])
 
 
 def _nonfinite_error(
@@ -172,17 +170,18 @@ def _nonfinite_error(
     found = _first_nonfinite(log, params, method, start_pose, integration)
     if found is None:  # not the propagation: the tests at the fixes (check_log_values passed)
         return NonFiniteError(f"{log.source}: the test at a reference fix is not finite")
-    k, series = found
-    t_s = float(series.t_s[k])
+    k, kept = found
+    row = kept.rows([k])[0]
+    t_s = float(kept.t_s[row])
     if k == 0:
         return NonFiniteError(
             f"{log.source}: the start pose or its covariance is not finite (t = {t_s:.3f} s)"
         )
+    n_right, n_left = (float(c) for c in kept.counts[row])
     return NonFiniteError(
         f"{log.source}: the propagated pose or covariance is not finite from step {k} of"
-        f" {series.steps} on (t = {t_s:.3f} s), whose counts are right"
-        f" {float(series.n_right[k - 1]):.6g}, left {float(series.n_left[k - 1]):.6g}: numbers"
-        " that large, or the params, overflow"
+        f" {kept.steps} on (t = {t_s:.3f} s), whose counts are right {n_right:.6g}, left"
+        f" {n_left:.6g}: numbers that large, or the params, overflow"
     )
 
 

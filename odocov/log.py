@@ -12,7 +12,8 @@ that propagation works on.
 from __future__ import annotations
 
 import enum
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeAlias
 
@@ -119,6 +120,12 @@ class Positions:
     def name(self, i: int) -> str:
         """Sample ``i`` as a message names it, e.g. ``line 17`` or ``message 16``."""
         return f"{self.kind.value} {self.of(i)}"
+
+    def block(self, start: int, stop: int) -> Positions:
+        """The positions of samples ``start .. stop-1``, numbered from 0 again."""
+        if self.numbers is None:
+            return Positions(self.kind, self.first + start)
+        return Positions(self.kind, self.first, self.numbers[start:stop])
 
     def kept(self, keep: npt.NDArray[np.bool_]) -> Positions:
         """The positions of the samples where ``keep`` (N,) is True."""
@@ -276,6 +283,16 @@ class EncoderSamples:
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
 
+    @property
+    def t_first_s(self) -> float:
+        """Time of the first sample [s] (the samples must not be empty)."""
+        return float(self.t_s[0])
+
+    @property
+    def t_last_s(self) -> float:
+        """Time of the last sample [s] (the samples must not be empty)."""
+        return float(self.t_s[-1])
+
     def require_counts(self) -> None:
         """Raise ValueError unless the samples are counts."""
         if self.unit is not WheelUnit.COUNTS:
@@ -326,10 +343,239 @@ class OdometryTrack:
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
 
+    @property
+    def t_first_s(self) -> float:
+        """Time of the first pose [s] (the track must not be empty)."""
+        return float(self.t_s[0])
+
+    @property
+    def t_last_s(self) -> float:
+        """Time of the last pose [s] (the track must not be empty)."""
+        return float(self.t_s[-1])
+
 
 #: What a log holds of the wheels: counts or angles, or the controller's odometry.
 #: Both have ``t_s`` (N,) and a length, which is all a caller needs before conversion.
 WheelData: TypeAlias = EncoderSamples | OdometryTrack
+
+
+@dataclass(frozen=True)
+class SampleBlock:
+    """Consecutive encoder counts of a log, in time order: what the data path works on.
+
+    Attributes:
+        first: index of the block's first sample in the log.
+        t_s: (n,) sample times [s].
+        left, right: (n,) cumulative counts (int64 as read from counters, else float64).
+        origin: where the samples came from; its positions name the block's samples,
+            the first being 0 (None: samples are named by their index in the log).
+    """
+
+    first: int
+    t_s: FloatArray
+    left: CountArray
+    right: CountArray
+    origin: SampleOrigin | None = None
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+    def where(self, i: int) -> str:
+        """Sample ``i`` of the block as a message names it (``encoders.csv, line 17``)."""
+        return f"sample {self.first + i}" if self.origin is None else self.origin.where(i)
+
+
+def sample_blocks(
+    counts: EncoderSamples, size: int = 1 << 16, origin: SampleOrigin | None = None
+) -> Iterator[SampleBlock]:
+    """In-memory counts as blocks of ``size`` samples (views, no copies).
+
+    Args:
+        counts: the samples, in counts.
+        size: samples per block.
+        origin: names the samples (default: the counts' own); counts converted from
+            angles or odometry are named by the data they came from.
+    """
+    origin = counts.origin if origin is None else origin
+    for start in range(0, len(counts), size):
+        stop = min(start + size, len(counts))
+        part = None
+        if origin is not None:
+            part = SampleOrigin(
+                origin.source,
+                origin.positions.block(start, stop),
+                origin.deltas_summed,
+                origin.counts_given,
+                origin.counter_bits,
+                origin.max_wheel_speed_mps,
+            )
+        yield SampleBlock(
+            start, counts.t_s[start:stop], counts.left[start:stop], counts.right[start:stop], part
+        )
+
+
+@dataclass(frozen=True)
+class WheelBlock:
+    """Consecutive samples of a log's wheel data, as a :class:`WheelStream` hands them out.
+
+    Attributes:
+        first: index of the block's first sample in the log.
+        data: the samples; ``data.origin.positions`` name them, the first being 0.
+    """
+
+    first: int
+    data: WheelData
+
+
+@dataclass(frozen=True)
+class NonFinite:
+    """The first sample of a log's wheel data holding a value that is not finite.
+
+    Attributes:
+        index: the sample's index (0 = the first).
+        column: ``t``, ``left``, ``right`` (encoder samples) or ``x``, ``y``, ``theta``.
+        value: the value.
+        t_s: the sample's time [s] (may itself be the value that is not finite).
+    """
+
+    index: int
+    column: str
+    value: float
+    t_s: float
+
+
+def first_nonfinite(data: WheelData, first: int = 0) -> NonFinite | None:
+    """The first sample of ``data`` with a value that is not finite, or None.
+
+    Args:
+        data: encoder samples or an odometry track.
+        first: the index of ``data``'s first sample in its log.
+    """
+    if isinstance(data, EncoderSamples):
+        columns = {"t": data.t_s, "left": data.left, "right": data.right}
+    else:
+        columns = {"t": data.t_s, "x": data.pose[:, 0], "y": data.pose[:, 1]}
+        columns["theta"] = data.pose[:, 2]
+    bad: npt.NDArray[np.bool_] | None = None
+    for values in columns.values():
+        if values.dtype.kind == "f":
+            here = ~np.isfinite(values)
+            bad = here if bad is None else bad | here
+    if bad is None or not bad.any():
+        return None
+    i = int(np.argmax(bad))
+    name, values = next((n, v) for n, v in columns.items() if not np.isfinite(v[i]))
+    return NonFinite(first + i, name, float(values[i]), float(data.t_s[i]))
+
+
+@dataclass(frozen=True, eq=False)
+class WheelStream:
+    """A log's wheel data read block by block, for logs too long to hold in memory.
+
+    Readers return one for a long log (:mod:`odocov.io`): they have read it once to
+    learn what is here, and read it again whenever its samples are wanted. Everything
+    that works on wheel data takes it as well as :data:`WheelData`.
+
+    Attributes:
+        unit: what the blocks hold: :class:`EncoderSamples` in counts or radians, or
+            (None) an :class:`OdometryTrack`.
+        length: N, the number of samples.
+        t_first_s, t_last_s: the times of the first and the last sample [s].
+        reader: called once per reading; yields the blocks, in time order.
+        origin: where the samples come from and how they were read (the positions are
+            each block's), or None.
+        nonfinite: the first sample holding a value that is not finite, or None.
+    """
+
+    unit: WheelUnit | None
+    length: int
+    t_first_s: float
+    t_last_s: float
+    reader: Callable[[], Iterator[WheelBlock]]
+    origin: SampleOrigin | None = None
+    nonfinite: NonFinite | None = None
+
+    def __len__(self) -> int:
+        return self.length
+
+    def blocks(self) -> Iterator[WheelBlock]:
+        """Read the samples again, block by block.
+
+        Raises:
+            LogFormatError: the log reads differently from the first time (it changed).
+        """
+        count = 0
+        last = math.nan
+        for block in self.reader():
+            if block.first != count:
+                break
+            count += len(block.data)
+            if len(block.data):
+                last = block.data.t_last_s
+            yield block
+        if count != self.length or last != self.t_last_s:
+            source = "the log" if self.origin is None else self.origin.source
+            raise LogFormatError(
+                f"{source}: reads differently from the first time (the file changed while it"
+                " was read)"
+            )
+
+    def materialize(self) -> WheelData:
+        """All samples in memory (for writing a copy, say)."""
+        parts = [block.data for block in self.blocks()]
+        return join_blocks(parts, self.origin)
+
+
+def join_blocks(parts: Sequence[WheelData], origin: SampleOrigin | None) -> WheelData:
+    """Consecutive blocks of wheel data as one (their positions joined in ``origin``).
+
+    Args:
+        parts: blocks of one kind, in time order (at least one).
+        origin: the flags of the whole; its positions are replaced by the blocks'.
+    """
+    joined = None
+    if origin is not None:
+        joined = SampleOrigin(
+            origin.source,
+            join_positions([p.origin.positions if p.origin else Positions() for p in parts],
+                           [len(p) for p in parts]),
+            origin.deltas_summed,
+            origin.counts_given,
+            origin.counter_bits,
+            origin.max_wheel_speed_mps,
+        )  # fmt: skip
+    t_s = np.concatenate([p.t_s for p in parts])
+    if isinstance(parts[0], OdometryTrack):
+        pose = np.concatenate([p.pose for p in parts if isinstance(p, OdometryTrack)])
+        return OdometryTrack(t_s, pose, origin=joined)
+    samples = [p for p in parts if isinstance(p, EncoderSamples)]
+    return EncoderSamples(
+        t_s,
+        np.concatenate([p.left for p in samples]),
+        np.concatenate([p.right for p in samples]),
+        samples[0].unit,
+        origin=joined,
+    )
+
+
+def join_positions(parts: Sequence[Positions], lengths: Sequence[int]) -> Positions:
+    """The positions of consecutive blocks as one: an offset while they follow on."""
+    kind = parts[0].kind if parts else PositionKind.SAMPLE
+    first = parts[0].first if parts else 0
+    expected = first
+    follow_on = True
+    for part, n in zip(parts, lengths, strict=True):
+        follow_on &= part.numbers is None and part.first == expected
+        expected += n
+    if follow_on:
+        return Positions(kind, first)
+    numbers = np.concatenate(
+        [
+            np.arange(p.first, p.first + n, dtype=np.int64) if p.numbers is None else p.numbers
+            for p, n in zip(parts, lengths, strict=True)
+        ]
+    )
+    return Positions(kind, first, numbers)
 
 
 @dataclass(frozen=True)
@@ -393,13 +639,14 @@ class Log:
 
     Attributes:
         source: where it was read from (a path), used in messages and reports.
-        wheels: the wheel data: encoder counts, wheel angles or an odometry track.
+        wheels: the wheel data: encoder counts, wheel angles or an odometry track, in
+            memory or (a long log) read block by block.
         fixes: the reference fixes (may be empty).
         notes: remarks a report should carry, e.g. that the input was not raw counts.
     """
 
     source: str
-    wheels: WheelData
+    wheels: WheelData | WheelStream
     fixes: Fixes = field(default_factory=Fixes.empty)
     notes: tuple[str, ...] = ()
 
@@ -426,16 +673,150 @@ class StepSeries:
         return int(self.n_right.shape[0])
 
 
-def _relative(counts: CountArray) -> FloatArray:
-    """Cumulative counts as float64; int64 counts relative to their first, exactly.
+@dataclass(frozen=True)
+class StepBlock:
+    """Consecutive propagation steps of a run.
 
-    The difference is taken in int64 (exact) and is then exact in float64 as long as
-    a run covers fewer than 2**53 counts.
+    Attributes:
+        first: k of the pose X_k before the block's first step.
+        t_s: (n,) times of the poses after each step, X_{k+1} .. X_{k+n}.
+        n_right, n_left: (n,) right and left wheel counts of each step.
+        marks: (m,) the indices of the poses at wanted times placed in the block (X_0
+            among them in the first block), increasing.
+        mark_t_s: (m,) those wanted times.
     """
-    if counts.dtype == np.int64:
-        counts = counts - counts[0]
-    floats: FloatArray = counts.astype(np.float64, copy=False)
-    return floats
+
+    first: int
+    t_s: FloatArray
+    n_right: FloatArray
+    n_left: FloatArray
+    marks: npt.NDArray[np.intp]
+    mark_t_s: FloatArray
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+
+class StepGrid:
+    """Cut a log's counts into propagation steps from a start time to its end, block by block.
+
+    The run starts at ``t_start`` (default: the first sample). Cumulative counts at
+    ``t_start`` and at every time in ``at_times`` are linearly interpolated between
+    encoder samples and inserted as extra samples, so the pose at those times is a pose
+    of the step series. Feed the count blocks in time order to :meth:`add`, which gives
+    the steps each completes.
+
+    Args:
+        t_first_s, t_last_s: the times of the log's first and last sample.
+        t_start: start time [s], inside the log.
+        at_times: (K,) times in [t_start, last sample] where poses are wanted.
+
+    Raises:
+        LogFormatError: the start or a wanted time lies outside the encoder log.
+    """
+
+    def __init__(
+        self,
+        t_first_s: float,
+        t_last_s: float,
+        t_start: float | None = None,
+        at_times: npt.ArrayLike = (),
+    ) -> None:
+        t0 = t_first_s if t_start is None else float(t_start)
+        wanted = np.asarray(at_times, dtype=np.float64).reshape(-1)
+        outside = ~((wanted >= t0) & (wanted <= t_last_s))  # NaN counts as outside
+        if not t_first_s <= t0 <= t_last_s:
+            raise LogFormatError(
+                f"start time {t0:.6f} s lies outside the encoder log"
+                f" [{t_first_s:.6f}, {t_last_s:.6f}] s"
+            )
+        if np.any(outside):
+            bad = float(wanted[outside][0])
+            raise LogFormatError(
+                f"time {bad:.6f} s lies outside the encoder log [{t0:.6f}, {t_last_s:.6f}] s"
+            )
+        self.t0 = t0
+        self._wanted, self._order = np.unique(wanted, return_inverse=True)
+        self._marks = np.zeros(self._wanted.shape[0], dtype=np.intp)
+        self._next = 0  # the first wanted time not placed yet
+        self._base: dict[str, CountArray] = {}  # int64 counts are taken relative to the first
+        self._before: tuple[FloatArray, FloatArray, FloatArray] | None = None  # last sample
+        self._last: FloatArray | None = None  # (2,) counts at the last pose so far
+        self.steps = 0  # steps so far
+
+    @property
+    def started(self) -> bool:
+        """Whether the blocks so far reach the start (X_0 is placed)."""
+        return self._last is not None
+
+    @property
+    def marks(self) -> npt.NDArray[np.intp]:
+        """(K,) for each wanted time, in the order given, the index k of its pose X_k."""
+        return np.asarray(self._marks[self._order], dtype=np.intp)
+
+    def _relative(self, name: str, counts: CountArray) -> FloatArray:
+        """Cumulative counts as float64; int64 counts relative to the log's first, exactly.
+
+        The difference is taken in int64 (exact) and is then exact in float64 as long as
+        a run covers fewer than 2**53 counts.
+        """
+        if counts.dtype == np.int64:
+            base = self._base.setdefault(name, counts[:1])
+            counts = counts - base
+        floats: FloatArray = counts.astype(np.float64, copy=False)
+        return floats
+
+    def add(self, block: SampleBlock) -> StepBlock:
+        """The steps up to the last sample of ``block`` (the next block of the log)."""
+        t = block.t_s
+        right, left = self._relative("right", block.right), self._relative("left", block.left)
+        before = self._before
+        if t.shape[0]:
+            self._before = (t[-1:], right[-1:], left[-1:])
+        empty = np.zeros(0)
+        if t.shape[0] == 0 or t[-1] < self.t0:
+            return StepBlock(self.steps, empty, empty, empty, np.zeros(0, dtype=np.intp), empty)
+        if before is not None:  # the sample before the block: poses between the two
+            t_p, r_p, l_p = before
+            t_all = np.concatenate((t_p, t))
+            right, left = np.concatenate((r_p, right)), np.concatenate((l_p, left))
+        else:
+            t_all = t
+        starting = self._last is None
+        low = -math.inf if starting else float(t_all[0])
+        stop = int(np.searchsorted(self._wanted, t[-1], side="right"))
+        extra = self._wanted[self._next : stop]  # wanted times after ``low``, up to the block's end
+        if starting:
+            extra = np.unique(np.concatenate(([self.t0], extra)))
+        samples = t[t > max(self.t0, low)]
+        poses = samples
+        if extra.size:  # merged into the sorted samples (a wanted time may be a sample's)
+            at = np.searchsorted(samples, extra)
+            known = np.zeros(extra.shape[0], dtype=bool)
+            if samples.size:
+                known = (at < samples.shape[0]) & (
+                    samples[np.minimum(at, samples.size - 1)] == extra
+                )
+            poses = np.insert(samples, at[~known], extra[~known])
+        # Samples keep their exact counts (np.interp returns them exactly).
+        counts = np.stack((np.interp(poses, t_all, right), np.interp(poses, t_all, left)))
+        if self._last is not None:
+            counts = np.concatenate((self._last[:, None], counts), axis=1)
+            first_pose = self.steps + 1
+        else:
+            first_pose = 0
+        self._last = counts[:, -1]
+        placed = self._wanted[self._next : stop]
+        marks = first_pose + np.searchsorted(poses, placed)
+        self._marks[self._next : stop] = marks
+        self._next = stop
+        steps = np.diff(counts, axis=1)
+        result = StepBlock(
+            self.steps, poses[poses.shape[0] - steps.shape[1] :], steps[0], steps[1],
+            marks.astype(np.intp), placed,
+        )  # fmt: skip
+        self.steps += steps.shape[1]
+        return result
 
 
 def steps_from(
@@ -446,7 +827,7 @@ def steps_from(
     The run starts at ``t_start`` (default: the first sample). Cumulative counts at
     ``t_start`` and at every time in ``at_times`` are linearly interpolated between
     encoder samples and inserted as extra samples, so the pose at those
-    times is a pose of the step series.
+    times is a pose of the step series (:class:`StepGrid` over the whole log).
 
     Args:
         encoders: the samples, in counts (:func:`odocov.wheels.encoder_counts`).
@@ -460,32 +841,12 @@ def steps_from(
     """
     if len(encoders) == 0:
         raise LogFormatError("the log holds no encoder samples")
-    t_enc = encoders.t_s
-    t0 = float(t_enc[0]) if t_start is None else float(t_start)
-    wanted = np.asarray(at_times, dtype=np.float64).reshape(-1)
-    t_end = float(t_enc[-1])
-    outside = ~((wanted >= t0) & (wanted <= t_end))  # NaN counts as outside
-    if not t_enc[0] <= t0 <= t_end:
-        raise LogFormatError(
-            f"start time {t0:.6f} s lies outside the encoder log [{t_enc[0]:.6f}, {t_end:.6f}] s"
-        )
-    if np.any(outside):
-        bad = float(wanted[outside][0])
-        raise LogFormatError(
-            f"time {bad:.6f} s lies outside the encoder log [{t0:.6f}, {t_end:.6f}] s"
-        )
+    grid = StepGrid(encoders.t_first_s, encoders.t_last_s, t_start, at_times)
     encoders.require_counts()
-    later = t_enc > t0
-    t_all = np.concatenate(([t0], t_enc[later], wanted))
-    t_grid, inverse = np.unique(t_all, return_inverse=True)
-    # Samples themselves keep their exact counts (np.interp returns them exactly);
-    # int64 counters are taken relative to the first sample in int64 first, so that
-    # readings beyond 2**53 still give exact steps.
-    right = np.interp(t_grid, t_enc, _relative(encoders.right))
-    left = np.interp(t_grid, t_enc, _relative(encoders.left))
+    blocks = [grid.add(b) for b in sample_blocks(encoders, max(len(encoders), 1))]
     return StepSeries(
-        t_s=t_grid,
-        n_right=np.diff(right),
-        n_left=np.diff(left),
-        marks=inverse[len(t_all) - len(wanted) :].astype(np.intp),
+        t_s=np.concatenate([[grid.t0], *(b.t_s for b in blocks)]),
+        n_right=np.concatenate([b.n_right for b in blocks]),
+        n_left=np.concatenate([b.n_left for b in blocks]),
+        marks=grid.marks,
     )

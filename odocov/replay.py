@@ -18,19 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from odocov.datapath import propagate_log
 from odocov.errors import LogFormatError
-from odocov.log import Log, StepSeries, steps_from
+from odocov.log import Log
 from odocov.params import RobotParams
-from odocov.propagation import (
-    Integration,
-    Method,
-    Propagation,
-    default_integration,
-    propagate,
-    with_sigma_points,
-)
+from odocov.propagation import Integration, Method, Propagation, default_integration
 from odocov.propagation.sigma import Comparison, Linearisation, check_linearisation
-from odocov.wheels import encoder_counts
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -61,13 +54,13 @@ def run_start(log: Log, start_pose: npt.ArrayLike | None = None) -> Start:
     """
     if len(log.wheels) == 0:
         raise LogFormatError(f"{log.source}: the log holds no encoder samples")
+    wheels = log.wheels
     if len(log.fixes):
         t0 = float(log.fixes.t_s[0])
-        enc_t = log.wheels.t_s
-        if not enc_t[0] <= t0 <= enc_t[-1]:
+        if not wheels.t_first_s <= t0 <= wheels.t_last_s:
             raise LogFormatError(
                 f"{log.source}: the first reference fix at {t0:.6f} s lies outside the encoder"
-                f" log [{enc_t[0]:.6f}, {enc_t[-1]:.6f}] s"
+                f" log [{wheels.t_first_s:.6f}, {wheels.t_last_s:.6f}] s"
             )
         axes = ("x", "y", "heading")
         unknown = [name for name, k in zip(axes, log.fixes.known[0], strict=True) if not k]
@@ -77,7 +70,7 @@ def run_start(log: Log, start_pose: npt.ArrayLike | None = None) -> Start:
                 f" {' and '.join(unknown)}, so it cannot start the run"
             )
         return Start(t0, log.fixes.pose[0].copy(), log.fixes.cov[0].copy(), StartSource.FIRST_FIX)
-    t_first = float(log.wheels.t_s[0])
+    t_first = wheels.t_first_s
     if start_pose is not None:
         pose = np.asarray(start_pose, dtype=np.float64).reshape(3)
         return Start(t_first, pose, np.zeros((3, 3)), StartSource.GIVEN)
@@ -93,7 +86,7 @@ class Replay:
         method: propagation method.
         integration: the scheme of each step.
         start: where and how the run started.
-        series: the step series that was propagated.
+        steps: N, the number of steps propagated (X_0 to X_N).
         end_t_s: time of the endpoint [s] (the last encoder sample).
         end: the propagation at the endpoint (one row).
         at_t_s: (K,) the times asked for in ``at_times``.
@@ -108,7 +101,7 @@ class Replay:
     method: Method
     integration: Integration
     start: Start
-    series: StepSeries
+    steps: int
     end_t_s: float
     end: Propagation
     at_t_s: FloatArray
@@ -162,59 +155,34 @@ def replay(
     wanted = np.asarray(at_times, dtype=np.float64).reshape(-1)
     if check_time is not None and not np.any(wanted == check_time):
         raise ValueError("check_time must be one of at_times")
+    if track_every is not None and track_every < 1:
+        raise ValueError("track_every must be at least 1")
     try:
-        counts = encoder_counts(log.wheels, params, integration=scheme)
-        series = steps_from(counts, start.t_s, wanted)
+        kept = propagate_log(
+            log.wheels, params, method, integration=scheme, pose0=start.pose, cov0=start.cov,
+            t_start=start.t_s, at_times=wanted, track_every=track_every, check_time=check_time,
+        )  # fmt: skip
     except LogFormatError as err:
-        raise LogFormatError(f"{log.source}: {err}") from None
-    n = series.steps
-    if track_every is not None:
-        if track_every < 1:
-            raise ValueError("track_every must be at least 1")
-        track_index = np.unique(np.append(np.arange(0, n + 1, track_every), n))
-    else:
-        track_index = np.zeros(0, dtype=np.intp)
-    if check_time is None:
-        check_step = n
-    else:
-        check_step = int(series.marks[np.flatnonzero(wanted == check_time)[0]])
-    index = np.concatenate(([n], series.marks, track_index, [check_step])).astype(np.intp)
-    prop = propagate(
-        series.n_right,
-        series.n_left,
-        params,
-        method=method,
-        integration=scheme,
-        pose0=start.pose,
-        cov0=start.cov,
-        at=index,
-    )
-    k = series.marks.shape[0]
-    # First order against sigma points at the check: whichever the method lacks is added.
-    if method is Method.SIGMA:
-        check = prop.comparison(-1)
-    else:
-        if method is Method.EXACT:
-            first = prop.take(slice(-1, None))
-        else:
-            first = propagate(
-                series.n_right, series.n_left, params, integration=scheme,
-                pose0=start.pose, cov0=start.cov, at=[check_step],
-            )  # fmt: skip
-        sigma = with_sigma_points(first, series.n_right, series.n_left, params, pose0=start.pose)
-        check = sigma.comparison(0)
+        raise LogFormatError(named(log.source, str(err))) from None
+    prop, rows = kept.prop, kept.rows
+    track_rows = rows(kept.track) if kept.track is not None else None
     return Replay(
         source=log.source,
         method=method,
         integration=scheme,
         start=start,
-        series=series,
-        end_t_s=float(series.t_s[-1]),
-        end=prop.take(slice(0, 1)),
+        steps=kept.steps,
+        end_t_s=float(kept.t_s[rows([kept.steps])][0]),
+        end=prop.take(rows([kept.steps])),
         at_t_s=wanted,
-        at=prop.take(slice(1, 1 + k)),
-        track_t_s=series.t_s[track_index],
-        track=prop.take(slice(1 + k, -1)) if track_every is not None else None,
-        check_t_s=float(series.t_s[check_step]),
-        check=check,
+        at=prop.take(rows(kept.marks)),
+        track_t_s=kept.t_s[track_rows] if track_rows is not None else np.zeros(0),
+        track=prop.take(track_rows) if track_rows is not None else None,
+        check_t_s=float(kept.t_s[rows([kept.check_step])][0]),
+        check=kept.check,
     )
+
+
+def named(source: str, message: str) -> str:
+    """A message about a log, beginning with the log's name (once)."""
+    return message if message.startswith(f"{source}:") else f"{source}: {message}"

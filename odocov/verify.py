@@ -331,7 +331,7 @@ def check_run(
     if len(log.wheels) == 0:
         raise LogFormatError(f"{log.source}: the log holds no encoder samples")
     fix_t = log.fixes.t_s
-    t_end = float(log.wheels.t_s[-1])
+    t_end = log.wheels.t_last_s
     compared = np.flatnonzero((fix_t > fix_t[0]) & (fix_t <= t_end))
     notes = list(log.notes)
     late = int(np.count_nonzero(fix_t > t_end))

@@ -16,19 +16,31 @@ Propagation works on counts (seed eq. 1); :func:`encoder_counts` makes them:
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import numpy as np
 import numpy.typing as npt
 
 from odocov.angles import wrap_angle
-from odocov.log import EncoderSamples, OdometryTrack, WheelData, WheelUnit
+from odocov.log import (
+    EncoderSamples,
+    OdometryTrack,
+    SampleBlock,
+    WheelData,
+    WheelStream,
+    WheelUnit,
+    sample_blocks,
+)
 from odocov.params import RobotParams
 from odocov.plausibility import checked_wheel_travel
 from odocov.propagation.kinematics import Integration, increment
 
 FloatArray = npt.NDArray[np.float64]
 
-__all__ = ["encoder_counts", "wheel_travel_of"]
+__all__ = ["count_blocks", "encoder_counts", "wheel_travel_of"]
+
+#: Samples per block of in-memory counts.
+BLOCK_SAMPLES = 1 << 16
 
 
 def wheel_travel_of(
@@ -61,6 +73,89 @@ def wheel_travel_of(
     return ds + half_turn, ds - half_turn
 
 
+def _track_counts(
+    pose: FloatArray, params: RobotParams, integration: Integration
+) -> tuple[FloatArray, FloatArray]:
+    """(right, left) counts of each step of an odometry track (N poses, N - 1 steps).
+
+    n = s n0 / (2π R): seed eq. 1's wheel travel sR = 2π RR nR / n0 solved for nR.
+    """
+    n0 = params.counts_per_revolution
+    s_right, s_left = wheel_travel_of(pose, params, integration)
+    return (
+        s_right * n0 / (2.0 * math.pi * params.right_wheel_radius_m),
+        s_left * n0 / (2.0 * math.pi * params.left_wheel_radius_m),
+    )
+
+
+def counts_of(
+    wheels: WheelData, params: RobotParams, *, integration: Integration = Integration.ARC
+) -> EncoderSamples:
+    """:func:`encoder_counts` without the plausibility check (the caller makes it)."""
+    n0 = params.counts_per_revolution
+    if isinstance(wheels, OdometryTrack):
+        if len(wheels) == 0:
+            return EncoderSamples(t_s=wheels.t_s, left=np.zeros(0), right=np.zeros(0))
+        n_right, n_left = _track_counts(wheels.pose, params, integration)
+        return EncoderSamples(
+            t_s=wheels.t_s,
+            left=np.concatenate(([0.0], np.cumsum(n_left))),
+            right=np.concatenate(([0.0], np.cumsum(n_right))),
+        )
+    if wheels.unit is WheelUnit.RADIANS:
+        scale = n0 / (2.0 * math.pi)  # counts per rad
+        return EncoderSamples(t_s=wheels.t_s, left=wheels.left * scale, right=wheels.right * scale)
+    return wheels
+
+
+def count_blocks(
+    wheels: WheelData | WheelStream,
+    params: RobotParams,
+    *,
+    integration: Integration = Integration.ARC,
+) -> Iterator[SampleBlock]:
+    """A log's wheel data as blocks of cumulative encoder counts, in time order.
+
+    In-memory data are converted whole (:func:`encoder_counts`, without the check) and
+    handed out in views; a stream is converted block by block as it is read, an
+    odometry track with the last pose of the block before (its counts agree with the
+    whole track's to rounding). Blocks are named by the data they came from.
+
+    Args:
+        wheels: the log's wheel data (``Log.wheels``).
+        params: n0, the wheel radii and the wheelbase.
+        integration: the scheme an odometry track is inverted through.
+    """
+    if not isinstance(wheels, WheelStream):
+        counts = counts_of(wheels, params, integration=integration)
+        yield from sample_blocks(counts, BLOCK_SAMPLES, origin=wheels.origin)
+        return
+    n0 = params.counts_per_revolution
+    last_pose: FloatArray | None = None
+    totals = np.zeros(2)  # odometry: the counts summed so far (right, left)
+    for block in wheels.blocks():
+        data = block.data
+        if isinstance(data, OdometryTrack):
+            if len(data) == 0:
+                continue
+            pose = data.pose if last_pose is None else np.concatenate((last_pose, data.pose))
+            n_right, n_left = _track_counts(pose, params, integration)
+            right = np.cumsum(np.concatenate(([totals[0]], n_right)))
+            left = np.cumsum(np.concatenate(([totals[1]], n_left)))
+            if last_pose is not None:  # the first value is the total before the block
+                right, left = right[1:], left[1:]
+            last_pose = data.pose[-1:]
+            totals = np.array([right[-1], left[-1]])
+            yield SampleBlock(block.first, data.t_s, left, right, data.origin)
+        elif data.unit is WheelUnit.RADIANS:
+            scale = n0 / (2.0 * math.pi)  # counts per rad
+            yield SampleBlock(
+                block.first, data.t_s, data.left * scale, data.right * scale, data.origin
+            )
+        else:
+            yield SampleBlock(block.first, data.t_s, data.left, data.right, data.origin)
+
+
 @checked_wheel_travel  # raises on steps no wheel can make (odocov.plausibility)
 def encoder_counts(
     wheels: WheelData, params: RobotParams, *, integration: Integration = Integration.ARC
@@ -78,20 +173,4 @@ def encoder_counts(
         (N,) cumulative counts in :attr:`WheelUnit.COUNTS`. Counts are returned as
         given; counts from odometry start at 0.
     """
-    n0 = params.counts_per_revolution
-    if isinstance(wheels, OdometryTrack):
-        if len(wheels) == 0:
-            return EncoderSamples(t_s=wheels.t_s, left=np.zeros(0), right=np.zeros(0))
-        s_right, s_left = wheel_travel_of(wheels.pose, params, integration)
-        # n = s n0 / (2π R): seed eq. 1's wheel travel sR = 2π RR nR / n0 solved for nR.
-        n_right = s_right * n0 / (2.0 * math.pi * params.right_wheel_radius_m)
-        n_left = s_left * n0 / (2.0 * math.pi * params.left_wheel_radius_m)
-        return EncoderSamples(
-            t_s=wheels.t_s,
-            left=np.concatenate(([0.0], np.cumsum(n_left))),
-            right=np.concatenate(([0.0], np.cumsum(n_right))),
-        )
-    if wheels.unit is WheelUnit.RADIANS:
-        scale = n0 / (2.0 * math.pi)  # counts per rad
-        return EncoderSamples(t_s=wheels.t_s, left=wheels.left * scale, right=wheels.right * scale)
-    return wheels
+    return counts_of(wheels, params, integration=integration)

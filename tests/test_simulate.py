@@ -72,7 +72,7 @@ def test_noise_free_run_ends_where_the_path_says(spec: str, end: tuple[float, ..
     count_m = 2 * math.pi * SEED.right_wheel_radius_m / SEED.counts_per_revolution
     assert result.end.pose[0][2] == pytest.approx(end[2], abs=2 * count_m / SEED.wheelbase_m)
     ds = 0.3 / 50.0
-    euler_m = ds * 0.5 / 50.0 / 2 * result.series.steps  # ds * dtheta/2 per step, at most
+    euler_m = ds * 0.5 / 50.0 / 2 * result.steps  # ds * dtheta/2 per step, at most
     error = np.linalg.norm(result.end.pose[0][:2] - end[:2])
     assert error <= count_m + euler_m
     if spec in ("straight:2", "fb:2"):

@@ -767,15 +767,15 @@ def csv_info(path: Path, options: ReadOptions | None = None) -> dict[str, Any]:
         LogFormatError: the log cannot be read (see :func:`read_csv_log`).
     """
     log = read_csv_log(path, options)
-    t = log.wheels.t_s
+    wheels = log.wheels
     fixes = log.fixes
     return {
         "log": str(path),
         "storage": "csv",
         "files": [str(p) for p in (path / "encoders.csv", path / "fixes.csv") if p.is_file()],
-        "start": float(t[0]),
-        "end": float(t[-1]),
-        "duration": float(t[-1] - t[0]),
+        "start": wheels.t_first_s,
+        "end": wheels.t_last_s,
+        "duration": wheels.t_last_s - wheels.t_first_s,
         "encoder_samples": len(log.wheels),
         "fixes": len(fixes),
         "fixes_with_covariance": int(fixes.has_cov.sum()),

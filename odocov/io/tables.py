@@ -20,7 +20,7 @@ import pandas as pd
 
 from odocov.errors import OdocovError
 from odocov.io.csvdir import write_csv_log
-from odocov.log import EncoderSamples, Log, WheelUnit
+from odocov.log import EncoderSamples, Log, WheelStream, WheelUnit
 
 __all__ = [
     "ENCODER_SHAPES",
@@ -106,6 +106,8 @@ def write_run(
     directory.mkdir(parents=True, exist_ok=True)
     if fmt == "csv":
         enc = log.wheels
+        if isinstance(enc, WheelStream):  # a long log read block by block
+            enc = enc.materialize()
         if not isinstance(enc, EncoderSamples) or enc.unit is not WheelUnit.COUNTS:
             raise OdocovError(f"{directory}: a CSV log holds encoder counts; this log has none")
         write_csv_log(directory, enc.t_s, enc.left, enc.right, log.fixes)

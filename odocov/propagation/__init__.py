@@ -18,20 +18,30 @@ import numpy.typing as npt
 
 from odocov.params import RobotParams
 from odocov.propagation._blocks import Reckoning, outer_sum
+from odocov.propagation._reblock import Reblocker
 from odocov.propagation.exact import ExactPropagator, ExactState, exact_chunk
 from odocov.propagation.kinematics import Integration
 from odocov.propagation.paper import PaperPropagator, PaperState, paper_chunk
-from odocov.propagation.sigma import Comparison, SigmaPropagator, sigma_moments
+from odocov.propagation.sigma import (
+    Comparison,
+    SigmaMoments,
+    SigmaPropagator,
+    SigmaReckoning,
+    sigma_moments,
+)
 
 FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.intp]
 
 __all__ = [
+    "BlockPropagation",
     "ExactPropagator",
     "Integration",
     "Method",
     "PaperPropagator",
     "Propagation",
     "SigmaPropagator",
+    "SigmaReckoning",
     "default_integration",
     "make_propagator",
     "propagate",
@@ -125,6 +135,123 @@ def _as_start(pose0: npt.ArrayLike, cov0: npt.ArrayLike | None) -> tuple[FloatAr
     return pose, cov.copy()
 
 
+class BlockPropagation:
+    """:func:`propagate` for steps that arrive block by block: the same numbers.
+
+    A log read in pieces is replayed in bounded memory: feed the steps of the run in
+    order with the poses to keep among them (:meth:`add`), then :meth:`finish`. The steps
+    are cut into blocks of ``block_steps`` counted from the start of the run, as
+    :func:`propagate` cuts an array of them, so the numbers do not depend on how the
+    steps arrive.
+
+    Args:
+        params: nominal parameters and their uncertainty.
+        method: EXACT (default), PAPER or SIGMA.
+        integration: the scheme of each step; default :func:`default_integration`.
+        pose0: X_0 = [x, y, theta].
+        cov0: (3, 3) C_0, the covariance of X_0 (default zero).
+        block_steps: steps per block (memory/speed trade-off only).
+    """
+
+    def __init__(
+        self,
+        params: RobotParams,
+        *,
+        method: Method = Method.EXACT,
+        integration: Integration | None = None,
+        pose0: npt.ArrayLike = (0.0, 0.0, 0.0),
+        cov0: npt.ArrayLike | None = None,
+        block_steps: int = BLOCK_STEPS,
+    ) -> None:
+        self.params = params
+        self.method = method
+        self.integration = (
+            default_integration(method) if integration is None else Integration(integration)
+        )
+        self.pose0, self.cov0 = _as_start(pose0, cov0)
+        self.first_order = method is not Method.PAPER
+        start = Reckoning.start(self.pose0)
+        self._exact = ExactState(start, np.zeros((3, 3)), self.cov0)
+        self._paper = PaperState(start, np.zeros((3, 4)), np.zeros((3, 3)))
+        self._rows: list[tuple[IndexArray, FloatArray, FloatArray, FloatArray, FloatArray]] = []
+        self._reblock = Reblocker(block_steps, self._block)
+        self._sigma = (
+            SigmaReckoning(params, self.integration, self.pose0) if method is Method.SIGMA else None
+        )
+
+    @property
+    def steps(self) -> int:
+        """Steps fed so far."""
+        return self._reblock.steps
+
+    def add(self, n_right: npt.ArrayLike, n_left: npt.ArrayLike, keep: npt.ArrayLike = ()) -> None:
+        """The next steps' counts (n,), and the poses among them to keep.
+
+        Args:
+            n_right, n_left: (n,) encoder counts of the next steps.
+            keep: indices k of the poses X_k to keep (increasing, above those kept
+                before, at most the steps fed so far; 0 is the start).
+        """
+        nr = np.ascontiguousarray(n_right, dtype=np.float64).reshape(-1)
+        nl = np.ascontiguousarray(n_left, dtype=np.float64).reshape(-1)
+        if nr.shape != nl.shape:
+            raise ValueError(f"n_right and n_left differ in length: {nr.shape[0]} vs {nl.shape[0]}")
+        self._reblock.add(nr, nl, keep)
+        if self._sigma is not None:
+            self._sigma.add(nr, nl, keep)
+
+    def finish(self, keep: npt.ArrayLike = ()) -> Propagation:
+        """The poses and covariances at the kept poses, in increasing k.
+
+        Args:
+            keep: more poses to keep (e.g. the last, ``steps``).
+        """
+        left = self._reblock.finish(keep)
+        if left.size:  # X_0 of a run without steps
+            self._keep_start(left)
+        rows = self._rows
+        index = np.concatenate([r[0] for r in rows]) if rows else np.zeros(0, dtype=np.intp)
+        poses = np.concatenate([r[1] for r in rows]) if rows else np.zeros((0, 3))
+        covs, sens, rand = (
+            np.concatenate([r[j] for r in rows]) if rows else np.zeros((0, 3, 3)) for j in (2, 3, 4)
+        )
+        first = self.first_order
+        for arr in (index, poses, covs, sens, rand):
+            arr.setflags(write=False)
+        result = Propagation(
+            Method.EXACT if first else self.method, self.integration, self.steps, index, poses,
+            covs, sens if first else None, rand if first else None,
+        )  # fmt: skip
+        if self._sigma is None:
+            return result
+        return _with_moments(result, self._sigma.finish(keep))
+
+    def _keep_start(self, keep: IndexArray) -> None:
+        """X_0 and C_0 at the kept poses k = 0."""
+        k = keep.shape[0]
+        cov = np.broadcast_to(self.cov0, (k, 3, 3))
+        self._rows.append(
+            (keep, np.broadcast_to(self.pose0, (k, 3)), cov, np.zeros((k, 3, 3)), cov)
+        )
+
+    def _block(self, start: int, nr: FloatArray, nl: FloatArray, keep: IndexArray) -> None:
+        if keep.size and keep[0] == 0:
+            self._keep_start(keep[:1])
+            keep = keep[1:]
+        want = keep - start - 1
+        params, scheme = self.params, self.integration
+        if self.first_order:
+            self._exact, pose, sens, rand = exact_chunk(self._exact, nr, nl, params, scheme, want)
+            cov = outer_sum(sens @ params.cov_params, sens) + rand  # A C_p A^T + P
+        else:
+            self._paper, pose, cov = paper_chunk(
+                self._paper, self.cov0, nr, nl, params, scheme, want
+            )
+            sens = rand = np.zeros((want.shape[0], 3, 3))
+        if keep.size:
+            self._rows.append((keep, pose, cov, sens, rand))
+
+
 def propagate(
     n_right: npt.ArrayLike,
     n_left: npt.ArrayLike,
@@ -141,7 +268,7 @@ def propagate(
 
     Work is vectorised within blocks of ``block_steps`` steps and only the
     requested steps are kept, so asking for the endpoint alone never builds an
-    (N, 3, 3) array.
+    (N, 3, 3) array (:class:`BlockPropagation` over the whole array).
 
     Args:
         n_right, n_left: (N,) encoder counts of each step.
@@ -161,59 +288,21 @@ def propagate(
     nl = np.ascontiguousarray(n_left, dtype=np.float64).reshape(-1)
     if nr.shape != nl.shape:
         raise ValueError(f"n_right and n_left differ in length: {nr.shape[0]} vs {nl.shape[0]}")
-    scheme = default_integration(method) if integration is None else Integration(integration)
     n = int(nr.shape[0])
     index = np.array([n] if at is None else at, dtype=np.intp).reshape(-1)
     if index.size and (index.min() < 0 or index.max() > n):
         raise ValueError(f"step indices must lie in 0..{n}")
-    pose, cov0_arr = _as_start(pose0, cov0)
-    order = np.argsort(index, kind="stable")
-    sorted_index = index[order]
-    k = index.shape[0]
-    poses = np.empty((k, 3))
-    covs = np.empty((k, 3, 3))
-    first_order = method is not Method.PAPER
-    sens = np.empty((k, 3, 3)) if first_order else None
-    rand = np.empty((k, 3, 3)) if first_order else None
-
-    cp = params.cov_params
-    at_start = sorted_index == 0
-    poses[order[at_start]] = pose
-    covs[order[at_start]] = cov0_arr
-    if sens is not None and rand is not None:
-        sens[order[at_start]] = 0.0
-        rand[order[at_start]] = cov0_arr
-
-    exact_state = ExactState(Reckoning.start(pose), np.zeros((3, 3)), cov0_arr)
-    paper_state = PaperState(Reckoning.start(pose), np.zeros((3, 4)), np.zeros((3, 3)))
-    for start in range(0, n, block_steps):
-        stop = min(start + block_steps, n)
-        lo = np.searchsorted(sorted_index, start + 1, side="left")
-        hi = np.searchsorted(sorted_index, stop, side="right")
-        rows = order[lo:hi]
-        want = sorted_index[lo:hi] - start - 1
-        if sens is not None and rand is not None:
-            exact_state, p_blk, a_blk, r_blk = exact_chunk(
-                exact_state, nr[start:stop], nl[start:stop], params, scheme, want
-            )
-            poses[rows] = p_blk
-            covs[rows] = outer_sum(a_blk @ cp, a_blk) + r_blk  # A C_p A^T + P
-            sens[rows] = a_blk
-            rand[rows] = r_blk
-        else:
-            paper_state, p_blk, c_blk = paper_chunk(
-                paper_state, cov0_arr, nr[start:stop], nl[start:stop], params, scheme, want
-            )
-            poses[rows] = p_blk
-            covs[rows] = c_blk
-    for arr in (index, poses, covs, sens, rand):
+    run = BlockPropagation(
+        params, method=method, integration=integration, pose0=pose0, cov0=cov0,
+        block_steps=block_steps,
+    )  # fmt: skip
+    run.add(nr, nl, np.unique(index))
+    kept = run.finish()
+    result = kept.take(np.searchsorted(kept.index, index))
+    for arr in (result.index, result.pose, result.cov, result.sensitivity, result.random_cov,
+                result.mean_shift, result.first_order_cov):  # fmt: skip
         if arr is not None:
             arr.setflags(write=False)
-    result = Propagation(
-        Method.EXACT if first_order else method, scheme, n, index, poses, covs, sens, rand
-    )
-    if method is Method.SIGMA:
-        return with_sigma_points(result, nr, nl, params, pose0=pose)
     return result
 
 
@@ -248,6 +337,13 @@ def with_sigma_points(
         n_right, n_left, params, integration=first_order.integration, pose0=pose0,
         at=first_order.index,
     )  # fmt: skip
+    return _with_moments(first_order, sigma)
+
+
+def _with_moments(first_order: Propagation, sigma: SigmaMoments) -> Propagation:
+    """The sigma method's propagation: C_k = C_eps + P_k, centred on the sigma-point mean."""
+    if first_order.random_cov is None:
+        raise ValueError("sigma points start from the exact method")
     cov = sigma.cov + first_order.random_cov  # C_eps + P
     for arr in (cov, sigma.shift):
         arr.setflags(write=False)

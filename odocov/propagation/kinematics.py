@@ -49,6 +49,7 @@ from odocov.angles import wrap_angle
 from odocov.params import ModelForm, ModelUncertainty
 
 __all__ = [
+    "BlockReckoning",
     "Increment",
     "Integration",
     "chord_factor",
@@ -66,6 +67,7 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.intp]
 #: A Python float (streaming) or a float array (batch).
 Num = TypeVar("Num", float, FloatArray)
 
@@ -333,51 +335,102 @@ RECKON_ELEMENTS = 1 << 16
 _MIN_BLOCK_STEPS = 1024
 
 
-def _reckon(
-    rows: FloatArray,
-    nr: FloatArray,
-    nl: FloatArray,
-    scale: float,
-    h0: float,
-    index: npt.NDArray[np.intp],
-    integration: Integration,
-    max_elements: int,
-    relative: bool,
-) -> FloatArray:
-    """:func:`dead_reckon` of a few parameter sets (rows): (R, K, 3) poses from (0, 0, h0),
-    or with ``relative`` the differences of rows 1.. from row 0 (R - 1 of them)."""
-    n = nr.shape[0]
-    # Cumulative counts before each step, summed in order (exact for integer counts).
-    cum_r = np.cumsum(np.concatenate(([0.0], nr)))
-    cum_l = np.cumsum(np.concatenate(([0.0], nl)))
-    out = np.zeros((rows.shape[0], index.shape[0], 3))
-    rr, rl, b = rows[:, 0:1], rows[:, 1:2], rows[:, 2:3]
-    out[:, :, 2] = heading_at(h0, rr, rl, b, scale * cum_r[index], scale * cum_l[index])
-    x, y = np.zeros((rows.shape[0], 1)), np.zeros((rows.shape[0], 1))  # before the block
-    block = max(1, max_elements // rows.shape[0])
-    done = 0  # wanted indices already filled
-    for start in range(0, n, block):
-        stop = min(start + block, n)
-        a_r, a_l = scale * nr[start:stop], scale * nl[start:stop]
-        heading = heading_at(h0, rr, rl, b, scale * cum_r[start:stop], scale * cum_l[start:stop])
+class BlockReckoning:
+    """Dead reckoning of a few parameter sets over the same counts, fed block by block.
+
+    What :func:`dead_reckon` does for each group of parameter sets, for steps that arrive
+    in blocks (a log read in pieces): the steps are cut into the same blocks of
+    ``max_elements // R`` steps from the start of the run (:class:`Reblocker`), so the
+    numbers are the same however the steps arrive.
+
+    Args:
+        rows: (R, 3) parameter sets [RR, RL, b] [m].
+        counts_per_revolution: n0.
+        integration: the scheme of each step.
+        heading0: theta_0 [rad] (the positions start at 0, 0).
+        relative: give the differences of rows 1.. from row 0 (summed step by step, so
+            the small differences keep their digits) instead of the poses.
+        max_elements: parameter sets x steps of one block.
+    """
+
+    def __init__(
+        self,
+        rows: FloatArray,
+        counts_per_revolution: float,
+        integration: Integration,
+        heading0: float,
+        *,
+        relative: bool = False,
+        max_elements: int = RECKON_ELEMENTS,
+    ) -> None:
+        from odocov.propagation._reblock import Reblocker  # (it imports nothing of this module)
+
+        self.rr, self.rl, self.b = rows[:, 0:1], rows[:, 1:2], rows[:, 2:3]
+        self.scale = TWO_PI / counts_per_revolution
+        self.integration = integration
+        self.h0 = heading0
+        self.relative = relative
+        self._cum = (0.0, 0.0)  # counts summed over the steps so far (in order)
+        self._xy = np.zeros((2, rows.shape[0], 1))  # x, y after the steps so far
+        self._index: list[IndexArray] = []
+        self._poses: list[FloatArray] = []  # (R, k, 3) at the kept poses
+        block = max(1, max_elements // rows.shape[0])
+        self._reblock = Reblocker(block, self._block)
+
+    def add(self, n_right: FloatArray, n_left: FloatArray, keep: npt.ArrayLike = ()) -> None:
+        """The next steps' counts, and the poses among them to keep (increasing k)."""
+        self._reblock.add(n_right, n_left, keep)
+
+    def finish(self, keep: npt.ArrayLike = ()) -> tuple[IndexArray, FloatArray]:
+        """(k (K,), poses or differences (R or R - 1, K, 3)) at the kept poses, in order."""
+        left = self._reblock.finish(keep)
+        if left.size:  # X_0 of a run without steps
+            self._keep_poses(left, np.zeros((2, self.rr.shape[0], left.shape[0])), 0.0, 0.0)
+        index = np.concatenate(self._index) if self._index else np.zeros(0, dtype=np.intp)
+        rows = self.rr.shape[0]
+        out = np.concatenate(self._poses, axis=1) if self._poses else np.zeros((rows, 0, 3))
+        if self.relative:
+            out[1:, :, 2] -= out[0, :, 2]
+            return index, out[1:]
+        return index, out
+
+    def _keep_poses(
+        self,
+        index: IndexArray,
+        xy: FloatArray,
+        cum_r: FloatArray | float,
+        cum_l: FloatArray | float,
+    ) -> None:
+        poses = np.empty((self.rr.shape[0], index.shape[0], 3))
+        poses[:, :, 0], poses[:, :, 1] = xy[0], xy[1]
+        scale = self.scale
+        poses[:, :, 2] = heading_at(
+            self.h0, self.rr, self.rl, self.b, scale * np.asarray(cum_r), scale * np.asarray(cum_l)
+        )
+        self._index.append(index)
+        self._poses.append(poses)
+
+    def _block(self, start: int, nr: FloatArray, nl: FloatArray, keep: IndexArray) -> None:
+        scale, rr, rl, b = self.scale, self.rr, self.rl, self.b
+        # Cumulative counts before each step, summed in order (exact for integer counts).
+        cum_r = np.cumsum(np.concatenate(([self._cum[0]], nr)))
+        cum_l = np.cumsum(np.concatenate(([self._cum[1]], nl)))
+        a_r, a_l = scale * nr, scale * nl
+        heading = heading_at(self.h0, rr, rl, b, scale * cum_r[:-1], scale * cum_l[:-1])
         s_r, s_l = rr * a_r, rl * a_l
-        dx, dy = displacement(0.5 * (s_r + s_l), (s_r - s_l) / b, heading, integration)
-        if relative:
+        dx, dy = displacement(0.5 * (s_r + s_l), (s_r - s_l) / b, heading, self.integration)
+        if self.relative:
             dx, dy = dx - dx[0], dy - dy[0]
-        hi = int(np.searchsorted(index, stop, side="right"))
-        if hi > done:
-            steps = index[done:hi] - start - 1  # -1: X_start itself, before the block
+        if keep.size:
+            steps = keep - start - 1  # -1: X_start itself, before the block
             inside = steps >= 0
-            for j, (before, inc_j) in enumerate(((x, dx), (y, dy))):
-                out[:, done:hi, j] = before
-                out[:, done:hi, j][:, inside] += np.cumsum(inc_j, axis=1)[:, steps[inside]]
-            done = hi
-        x += dx.sum(axis=1, keepdims=True)
-        y += dy.sum(axis=1, keepdims=True)
-    if relative:
-        out[1:, :, 2] -= out[0, :, 2]
-        return out[1:]
-    return out
+            xy = np.repeat(self._xy, keep.shape[0], axis=2)
+            for j, inc in enumerate((dx, dy)):
+                xy[j][:, inside] += np.cumsum(inc, axis=1)[:, steps[inside]]
+            self._keep_poses(keep, xy, cum_r[keep - start], cum_l[keep - start])
+        self._xy[0] += dx.sum(axis=1, keepdims=True)
+        self._xy[1] += dy.sum(axis=1, keepdims=True)
+        self._cum = (float(cum_r[-1]), float(cum_l[-1]))
 
 
 def dead_reckon(
@@ -420,18 +473,19 @@ def dead_reckon(
     if np.any(np.diff(index) < 0) or (index.size and (index[0] < 0 or index[-1] > n)):
         raise ValueError(f"step indices must increase and lie in 0..{n}")
     x0, y0, h0 = (float(v) for v in np.asarray(pose0, dtype=np.float64))
-    scale = TWO_PI / counts_per_revolution
     chunk = max(1, max_elements // max(1, min(n, _MIN_BLOCK_STEPS)))  # parameter sets at once
+    unique, inverse = np.unique(index, return_inverse=True)
     parts = []
     for first in range(0, p.shape[0], chunk):
         rows = p[first : first + chunk]
         if relative_to is not None:
             rows = np.vstack((np.asarray(relative_to, dtype=np.float64).reshape(1, 3), rows))
-        parts.append(
-            _reckon(
-                rows, nr, nl, scale, h0, index, integration, max_elements, relative_to is not None
-            )
-        )
+        reckoning = BlockReckoning(
+            rows, counts_per_revolution, integration, h0,
+            relative=relative_to is not None, max_elements=max_elements,
+        )  # fmt: skip
+        reckoning.add(nr, nl, unique)
+        parts.append(reckoning.finish()[1][:, inverse])
     out = np.concatenate(parts) if parts else np.zeros((0, index.shape[0], 3))
     if relative_to is None:
         out[:, :, 0] += x0

@@ -47,8 +47,8 @@ from odocov.params import RobotParams
 from odocov.propagation._streaming import Step, two_sum
 from odocov.propagation.exact import ExactPropagator
 from odocov.propagation.kinematics import (
+    BlockReckoning,
     Integration,
-    dead_reckon,
     displacement,
     heading_at,
 )
@@ -64,6 +64,7 @@ __all__ = [
     "Linearisation",
     "SigmaMoments",
     "SigmaPropagator",
+    "SigmaReckoning",
     "check_linearisation",
     "ellipse_coverage",
     "sigma_moments",
@@ -152,16 +153,45 @@ def sigma_moments(
     Returns:
         The mean shift and C_eps at ``at``, in the order given.
     """
-    n = np.asarray(n_right).reshape(-1).shape[0]
+    nr = np.asarray(n_right, dtype=np.float64).reshape(-1)
+    nl = np.asarray(n_left, dtype=np.float64).reshape(-1)
+    n = nr.shape[0]
     index = np.array([n] if at is None else at, dtype=np.intp).reshape(-1)
+    if index.size and (index.min() < 0 or index.max() > n):
+        raise ValueError(f"step indices must lie in 0..{n}")
     steps, inverse = np.unique(index, return_inverse=True)
-    nominal = params.nominal
-    d = dead_reckon(
-        n_right, n_left, nominal + sigma_points(params.cov_params), params.counts_per_revolution,
-        integration=integration, pose0=pose0, at=steps, relative_to=nominal,
-    )  # fmt: skip
-    result = _moments(d)
+    reckoning = SigmaReckoning(params, integration, pose0)
+    reckoning.add(nr, nl, steps)
+    result = reckoning.finish()
     return SigmaMoments(result.shift[inverse], result.cov[inverse])
+
+
+class SigmaReckoning:
+    """The sigma points' dead reckonings over a run whose steps arrive block by block.
+
+    :func:`sigma_moments` for a log read in pieces: the same numbers, whatever the blocks.
+
+    Args:
+        params: nominal parameters and C_p.
+        integration: the scheme of each step.
+        pose0: X_0 = [x, y, theta].
+    """
+
+    def __init__(self, params: RobotParams, integration: Integration, pose0: npt.ArrayLike) -> None:
+        nominal = params.nominal
+        rows = np.vstack((nominal, nominal + sigma_points(params.cov_params)))
+        heading0 = float(np.asarray(pose0, dtype=np.float64).reshape(3)[2])
+        self._reckoning = BlockReckoning(
+            rows, params.counts_per_revolution, integration, heading0, relative=True
+        )
+
+    def add(self, n_right: FloatArray, n_left: FloatArray, keep: npt.ArrayLike = ()) -> None:
+        """The next steps' counts, and the poses among them to keep (increasing k)."""
+        self._reckoning.add(n_right, n_left, keep)
+
+    def finish(self, keep: npt.ArrayLike = ()) -> SigmaMoments:
+        """The mean shift and C_eps at the kept poses, in increasing k."""
+        return _moments(self._reckoning.finish(keep)[1])
 
 
 class SigmaPropagator(ExactPropagator):

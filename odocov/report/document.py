@@ -112,7 +112,7 @@ def replay_document(
         clean(
             {
                 "method": result.method.value,
-                "steps": result.series.steps,
+                "steps": result.steps,
                 "endpoint": endpoint,
                 "integration": result.integration.value,
                 "log": result.source,

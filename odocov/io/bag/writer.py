@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from odocov.errors import OdocovError
-from odocov.log import EncoderSamples, Log, WheelUnit
+from odocov.log import EncoderSamples, Log, WheelStream, WheelUnit
 
 JOINT_TOPIC = "/joint_states"
 LEFT_JOINT = "left_wheel_joint"
@@ -154,6 +154,8 @@ def _messages(
 ) -> tuple[dict[str, str], list[tuple[int, str, bytes]]]:
     """Topic -> type, and (t_ns, topic, raw) of every message in time order."""
     enc = log.wheels
+    if isinstance(enc, WheelStream):  # a long log read block by block
+        enc = enc.materialize()
     if not isinstance(enc, EncoderSamples):
         raise OdocovError(
             f"{log.source}: an odometry track is not written as encoder topics; turn it into"

@@ -110,7 +110,7 @@ def test_same_run_same_result_in_every_format(kit: Kit) -> None:
     results = [replay(read_log(path), params, Method.EXACT) for path in paths]
     first = results[0]
     for path, result in zip(paths[1:], results[1:], strict=True):
-        assert result.series.steps == first.series.steps, path
+        assert result.steps == first.steps, path
         np.testing.assert_allclose(result.end.pose, first.end.pose, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(result.end.cov, first.end.cov, rtol=1e-7, atol=1e-18)
 
