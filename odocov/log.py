@@ -88,6 +88,31 @@ def unwrap_counter(raw: npt.ArrayLike, bits: int) -> npt.NDArray[np.int64]:
     return np.concatenate(([as_int[0]], as_int[0] + np.cumsum(steps)))
 
 
+class CounterUnwrap:
+    """:func:`unwrap_counter` for register readings that arrive block by block.
+
+    Args:
+        bits: register width, 2..64.
+    """
+
+    def __init__(self, bits: int) -> None:
+        self.bits = bits
+        self._reading: npt.NDArray[np.int64] | None = None  # the last reading, and its count
+        self._count: npt.NDArray[np.int64] | None = None
+
+    def counts(self, raw: npt.ArrayLike) -> npt.NDArray[np.int64]:
+        """(n,) int64 cumulative counts of the next readings, summed on from the last."""
+        values = np.asarray(raw).astype(np.int64)
+        if self._reading is None or self._count is None:
+            counts = unwrap_counter(values, self.bits)
+        else:  # the same steps from the last reading, summed on from its count (exact)
+            with_before = unwrap_counter(np.concatenate((self._reading, values)), self.bits)
+            counts = self._count + (with_before[1:] - with_before[0])
+        if values.shape[0]:
+            self._reading, self._count = values[-1:], counts[-1:]
+        return counts
+
+
 class PositionKind(enum.Enum):
     """What the position of a sample counts, for messages that point at it."""
 
@@ -183,6 +208,98 @@ def _seconds_text(t: np.generic, seconds_per_unit: float) -> str:
     return f"{float(t) * seconds_per_unit:.9f}"
 
 
+class Duplicates:
+    """The one duplicate policy of every reader, for samples read block by block.
+
+    Consecutive samples with the same time and the same values (a recorder that wrote
+    a row or a message twice) are reduced to the first of them; the same time with
+    different values cannot be resolved and is an error naming both samples. Times
+    that go backwards are left to the caller's check of increasing time. The last
+    sample of a block is compared with the first of the next.
+
+    Args:
+        source: the file or topic the note and the error begin with (e.g.
+            ``run/encoders.csv`` or ``run.mcap, topic /wheels``; None: neither names one).
+        what: what a sample is called in the note (``rows``, ``messages``).
+        seconds_per_unit: turns the times into seconds for the message (1e-9 for
+            nanoseconds; times are compared as given, so integer nanoseconds stay exact).
+    """
+
+    def __init__(
+        self, source: str | None = None, what: str = "samples", seconds_per_unit: float = 1.0
+    ) -> None:
+        self.source = source
+        self.what = what
+        self.seconds_per_unit = seconds_per_unit
+        self.dropped = 0
+        self.first_dropped: str | None = None  # where the first dropped sample was
+        self._last: tuple[npt.NDArray[np.generic], list[npt.NDArray[np.generic]], str] | None
+        self._last = None
+
+    def keep(
+        self,
+        t_s: npt.ArrayLike,
+        columns: Sequence[npt.ArrayLike],
+        positions: Positions | None = None,
+    ) -> npt.NDArray[np.bool_]:
+        """(N,) True for the samples of the next block to keep.
+
+        Args:
+            t_s: (N,) sample times of the block, in the order read.
+            columns: the values of each sample, each (N,) (NaN equals NaN).
+            positions: where each sample of the block sits (default: sample numbers).
+
+        Raises:
+            LogFormatError: two consecutive samples have the same time and different values.
+        """
+        t = np.asarray(t_s).reshape(-1)
+        values = [np.asarray(c) for c in columns]
+        where = positions or Positions()
+        n = t.shape[0]
+        keep = np.ones(n, dtype=bool)
+        if n == 0:
+            return keep
+        last, self._last = self._last, (t[-1:], [v[-1:] for v in values], where.name(n - 1))
+        if last is not None:  # the sample before the block
+            t = np.concatenate((last[0], t))
+            values = [np.concatenate((a, v)) for a, v in zip(last[1], values, strict=True)]
+        repeat = t[1:] == t[:-1]
+        if not np.any(repeat):
+            return keep
+        index = np.flatnonzero(repeat)  # sample index + 1 repeats the time of sample index
+        same = np.ones(index.shape[0], dtype=bool)
+        for column in values:
+            same &= _same(column[index + 1], column[index])
+        shift = 0 if last is None else 1  # index i of ``t`` is sample i - shift of the block
+
+        def name(i: int) -> str:
+            return where.name(i - shift) if i >= shift else last[2]  # type: ignore[index]
+
+        if not np.all(same):
+            i = int(index[np.flatnonzero(~same)[0]])
+            prefix = "" if self.source is None else f"{self.source}: "
+            raise LogFormatError(
+                f"{prefix}{name(i)} and {name(i + 1)} have the same time"
+                f" {_seconds_text(t[i], self.seconds_per_unit)} s but different values"
+            )
+        keep[index + 1 - shift] = False
+        if self.first_dropped is None:
+            self.first_dropped = name(int(index[0]) + 1)
+        self.dropped += int(index.shape[0])
+        return keep
+
+    @property
+    def note(self) -> str | None:
+        """How many samples were dropped and where the first was (None when none was)."""
+        if not self.dropped:
+            return None
+        prefix = "" if self.source is None else f"{self.source}: "
+        return (
+            f"{prefix}{self.dropped} exact duplicate {self.what} dropped (same time and values"
+            f" as the one before; the first at {self.first_dropped})"
+        )
+
+
 def dedupe(
     t_s: npt.ArrayLike,
     columns: Sequence[npt.ArrayLike],
@@ -192,12 +309,7 @@ def dedupe(
     what: str = "samples",
     seconds_per_unit: float = 1.0,
 ) -> tuple[npt.NDArray[np.bool_], str | None]:
-    """The one duplicate policy of every reader: exact repeats go, conflicts are errors.
-
-    Consecutive samples with the same time and the same values (a recorder that wrote
-    a row or a message twice) are reduced to the first of them; the same time with
-    different values cannot be resolved and is an error naming both samples. Times
-    that go backwards are left to the caller's check of increasing time.
+    """The one duplicate policy of every reader (:class:`Duplicates`) on samples held whole.
 
     Args:
         t_s: (N,) sample times in the order read, compared as given (integer
@@ -216,31 +328,9 @@ def dedupe(
     Raises:
         LogFormatError: two consecutive samples have the same time and different values.
     """
-    t = np.asarray(t_s).reshape(-1)
-    keep = np.ones(t.shape[0], dtype=bool)
-    repeat = t[1:] == t[:-1]
-    if not np.any(repeat):
-        return keep, None
-    where = positions or Positions()
-    index = np.flatnonzero(repeat)  # sample index + 1 repeats the time of sample index
-    same = np.ones(index.shape[0], dtype=bool)
-    for column in columns:
-        values = np.asarray(column)
-        same &= _same(values[index + 1], values[index])
-    prefix = "" if source is None else f"{source}: "
-    if not np.all(same):
-        i = int(index[np.flatnonzero(~same)[0]])
-        raise LogFormatError(
-            f"{prefix}{where.name(i)} and {where.name(i + 1)} have the same time"
-            f" {_seconds_text(t[i], seconds_per_unit)} s but different values"
-        )
-    keep[index + 1] = False
-    first = int(index[0]) + 1
-    note = (
-        f"{prefix}{index.shape[0]} exact duplicate {what} dropped (same time and values as"
-        f" the one before; the first at {where.name(first)})"
-    )
-    return keep, note
+    policy = Duplicates(source, what, seconds_per_unit)
+    keep = policy.keep(t_s, columns, positions)
+    return keep, policy.note
 
 
 class WheelUnit(enum.Enum):
