@@ -22,6 +22,7 @@ from odocov.log import (
 from odocov.params import RobotParams
 from odocov.plausibility import check_wheel_travel
 from odocov.wheels import encoder_counts
+from tests.io.bags import held
 from tests.io.test_realdata import HUSKY
 from tests.vehicles import REPO, SEED_VEHICLE
 
@@ -221,7 +222,7 @@ def husky_counts() -> EncoderSamples:
     """The Husky's wheel counts derived from its published odometry (real data)."""
     options = ReadOptions(odometry_topic="/husky_velocity_controller/odom")
     log = read_log(REPO / "tests" / "data" / "robot_localization_test_bags" / "test1.bag", options)
-    return encoder_counts(log.wheels, SEED_VEHICLE)
+    return encoder_counts(held(log), SEED_VEHICLE)
 
 
 def test_real_robot_ticks_are_recognised_and_its_readings_pass() -> None:
@@ -245,7 +246,7 @@ def test_real_odometry_passes(bag: str, topic: str) -> None:
     path = REPO / "tests" / "data" / "robot_localization_test_bags" / bag
     for time in TimeSource:
         log = read_log(path, ReadOptions(odometry_topic=topic, time=time))
-        encoder_counts(log.wheels, HUSKY)
+        encoder_counts(held(log), HUSKY)
 
 
 def test_every_sample_log_passes() -> None:
@@ -255,7 +256,7 @@ def test_every_sample_log_passes() -> None:
     for path in logs:
         assert isinstance(path, Path)
         log = read_log(path)
-        encoder_counts(log.wheels, SEED_VEHICLE)
+        encoder_counts(held(log), SEED_VEHICLE)
 
 
 def parked_toggling(n: int, level: int, rng: np.random.Generator) -> IntArray:

@@ -45,17 +45,22 @@ import numpy.typing as npt
 from odocov._files import file_kind
 from odocov.errors import LogFormatError
 from odocov.io.options import CountsMode, ReadOptions
+from odocov.io.spool import gather
 from odocov.log import (
+    CounterUnwrap,
+    Duplicates,
     EncoderSamples,
     Fixes,
     IntArray,
     Log,
+    OdometryTrack,
     PositionKind,
     Positions,
     SampleOrigin,
+    WheelStream,
     dedupe,
     first_non_increasing,
-    unwrap_counter,
+    join_positions,
 )
 
 ENCODER_COLUMNS = ("t", "left", "right")
@@ -504,53 +509,55 @@ def _parse_file(
 # --- tables ---------------------------------------------------------------------------------
 
 
-def _positions(blocks: Sequence[_Block]) -> Positions:
-    """Where every row of the table sits: an offset while no line is skipped."""
-    first = blocks[0].first_line if blocks else 0
-    expected = first
-    contiguous = True
-    for block in blocks:
-        contiguous &= block.lines is None and block.first_line == expected
-        expected = block.first_line + block.rows
-    if contiguous:
-        return Positions(PositionKind.LINE, first)
-    numbers = np.concatenate(
-        [
-            np.arange(b.first_line, b.first_line + b.rows, dtype=np.int64)
-            if b.lines is None
-            else b.lines
-            for b in blocks
-        ]
-    )
-    return Positions(PositionKind.LINE, first, numbers)
+def _positions(block: _Block) -> Positions:
+    """Where every row of a block sits: an offset while no line is skipped."""
+    return Positions(PositionKind.LINE, block.first_line, block.lines)
 
 
-def _read_table(path: Path, table: Sequence[_Column]) -> _Table:
-    """Read a table's wanted columns (those its header has), checking every cell."""
+def _table_blocks(path: Path, table: Sequence[_Column]) -> Iterator[tuple[_Layout, _Block]]:
+    """A table's wanted columns block by block (and its layout), checking every cell.
+
+    Raises:
+        LogFormatError: a malformed header or cell (naming the line), or no data rows.
+    """
+    rows = 0
     with _open_regular(path) as stream:
         blocks = _blocks(stream)
         header = _header(path, blocks, table)
         layout, line = header.layout, header.first_line
         whole = None
-        large = os.fstat(stream.fileno()).st_size >= WHOLE_FILE_BYTES
-        if large and header.ascii:  # numpy reads the lines before the rows too
+        size = os.fstat(stream.fileno()).st_size
+        if WHOLE_FILE_BYTES <= size <= WHOLE_FILE_MAX_BYTES and header.ascii:
             whole = _parse_file(layout, stream, _chain(header.rest, blocks), line)
-        parsed: list[_Block] = [] if whole is None else [whole]
-        if whole is None:  # block by block: comments, blank lines, or a bad cell to find
+        if whole is not None:
+            rows = whole.rows
+            yield layout, whole
+        else:  # block by block: a long file, comments, blank lines, or a bad cell to find
             stream.seek(header.offset)
             for block in _blocks(stream):
                 count = _count_lines(block)
-                fast = _parse_fast(layout, block, line, count)
-                parsed.append(fast or _parse_lines(layout, block, line))
+                parsed = _parse_fast(layout, block, line, count) or _parse_lines(
+                    layout, block, line
+                )
+                rows += parsed.rows
+                yield layout, parsed
                 line += count
-    if not any(b.rows for b in parsed):
+    if rows == 0:
         raise LogFormatError(f"{path}: no data rows after the header")
-    if len(parsed) == 1:
-        return _Table(layout.header, parsed[0].values, _positions(parsed))
+
+
+def _read_table(path: Path, table: Sequence[_Column]) -> _Table:
+    """Read a table's wanted columns (those its header has) whole, checking every cell."""
+    parsed = list(_table_blocks(path, table))
+    layout = parsed[0][0]
+    blocks = [block for _, block in parsed]
+    positions = join_positions([_positions(b) for b in blocks], [b.rows for b in blocks])
+    if len(blocks) == 1:
+        return _Table(layout.header, blocks[0].values, positions)
     values: dict[str, npt.NDArray[Any]] = {}
     for _, column in layout.used:  # a block's numbers go once all its columns are taken
-        values[column.name] = np.concatenate([b.values.pop(column.name) for b in parsed])
-    return _Table(layout.header, values, _positions(parsed))
+        values[column.name] = np.concatenate([b.values.pop(column.name) for b in blocks])
+    return _Table(layout.header, values, positions)
 
 
 def _chain(first: bytes, rest: Iterator[bytes]) -> Iterator[bytes]:
@@ -559,13 +566,24 @@ def _chain(first: bytes, rest: Iterator[bytes]) -> Iterator[bytes]:
     yield from rest
 
 
-def _check_increasing(path: Path, t: FloatArray, positions: Positions) -> None:
-    bad = first_non_increasing(t)
-    if bad is not None:
-        raise LogFormatError(
-            f"{path}: {positions.name(bad)}, column 't': time {float(t[bad])!r} s does not"
-            f" increase ({positions.name(bad - 1)} has {float(t[bad - 1])!r} s)"
-        )
+def _check_increasing(
+    path: Path, t: FloatArray, positions: Positions, before: tuple[float, str] | None = None
+) -> None:
+    """Refuse a time that does not increase (``before``: the time and line of the row
+    before the block)."""
+    times = t if before is None else np.concatenate(([before[0]], t))
+    bad = first_non_increasing(times)
+    if bad is None:
+        return
+    shift = 0 if before is None else 1
+
+    def name(i: int) -> str:
+        return positions.name(i - shift) if i >= shift or before is None else before[1]
+
+    raise LogFormatError(
+        f"{path}: {name(bad)}, column 't': time {float(times[bad])!r} s does not"
+        f" increase ({name(bad - 1)} has {float(times[bad - 1])!r} s)"
+    )
 
 
 def _dedupe(
@@ -587,6 +605,10 @@ def _dedupe(
 
 # --- encoders.csv ---------------------------------------------------------------------------
 
+#: Files up to this size are given to numpy whole when they are plain rows; longer ones
+#: are read block by block, so that memory stays bounded however long the log.
+WHOLE_FILE_MAX_BYTES = 1 << 26
+
 
 def _check_register(
     path: Path, column: str, values: IntArray, positions: Positions, bits: int
@@ -603,42 +625,75 @@ def _check_register(
         )
 
 
-def _summed(path: Path, column: str, ticks: IntArray, positions: Positions) -> IntArray:
-    """Cumulative counts of ticks per sample, refused where the sum would pass ±2^63."""
-    bound = float(np.max(np.abs(ticks.astype(np.float64))))
-    if bound * ticks.shape[0] >= 2.0**62:  # the sum might overflow: look
-        over = np.flatnonzero(np.abs(np.cumsum(ticks.astype(np.float64))) >= 2.0**63)
-        if over.size:
-            raise LogFormatError(
-                f"{path}: {positions.name(int(over[0]))}, column {column!r}: the ticks summed"
-                " pass the 64-bit range"
-            )
-    summed: IntArray = np.cumsum(ticks)
-    return summed
+class _Counter:
+    """One counter column read block by block: a register unwrapped, ticks summed."""
 
+    def __init__(self, path: Path, column: str, options: ReadOptions) -> None:
+        self.path, self.column = path, column
+        self.bits = options.counter_bits
+        self.delta = options.counts is CountsMode.DELTA
+        self._unwrap = None if self.bits is None else CounterUnwrap(self.bits)
+        self._sum = np.zeros(1, dtype=np.int64)  # ticks summed so far, in int64 and float
+        self._float_sum = 0.0
+        self._bound = 0.0  # the largest tick so far
+        self._ticks = 0
 
-def read_encoders(path: Path, options: ReadOptions) -> tuple[EncoderSamples, list[str]]:
-    """Read ``encoders.csv`` into cumulative counts (unwrapped, ticks summed), with notes.
-
-    Raises:
-        LogFormatError: the file is not a table of encoder samples (the message names
-            the line and the column).
-    """
-    table = _read_table(path, _ENCODER_TABLE)
-    values, positions, notes = _dedupe(path, table, ("left", "right"))
-    t = values["t"]
-    _check_increasing(path, t, positions)
-    wheels: dict[str, IntArray] = {}
-    for column in ("left", "right"):
-        counts: IntArray = values[column]
-        if options.counter_bits is not None:
-            _check_register(path, column, counts, positions, options.counter_bits)
-            counts = unwrap_counter(counts, options.counter_bits)
-        if options.counts is CountsMode.DELTA:
+    def counts(self, values: IntArray, positions: Positions) -> IntArray:
+        """The cumulative counts of the next block of values."""
+        counts = values
+        if self.bits is not None and self._unwrap is not None:
+            _check_register(self.path, self.column, counts, positions, self.bits)
+            counts = self._unwrap.counts(counts)
+        if self.delta:
             # Ticks since the previous sample: the first row's ticks happened before t[0].
-            counts = _summed(path, column, counts, positions)
-        wheels[column] = counts
-    origin = SampleOrigin(
+            counts = self._summed(counts, positions)
+        return counts
+
+    def _summed(self, ticks: IntArray, positions: Positions) -> IntArray:
+        """Cumulative counts of ticks per sample, refused where the sum would pass ±2^63."""
+        if ticks.shape[0] == 0:
+            return ticks
+        floats = ticks.astype(np.float64)
+        self._bound = max(self._bound, float(np.max(np.abs(floats))))
+        self._ticks += ticks.shape[0]
+        sums = np.cumsum(np.concatenate(([self._float_sum], floats)))[1:]
+        self._float_sum = float(sums[-1])
+        if self._bound * self._ticks >= 2.0**62:  # the sum might overflow: look
+            over = np.flatnonzero(np.abs(sums) >= 2.0**63)
+            if over.size:
+                raise LogFormatError(
+                    f"{self.path}: {positions.name(int(over[0]))}, column {self.column!r}: the"
+                    " ticks summed pass the 64-bit range"
+                )
+        summed: IntArray = self._sum + np.cumsum(ticks)
+        self._sum = summed[-1:]
+        return summed
+
+
+def _encoder_blocks(path: Path, options: ReadOptions, notes: list[str]) -> Iterator[EncoderSamples]:
+    """``encoders.csv`` block by block, in cumulative counts: duplicates dropped, time
+    increasing, registers unwrapped and ticks summed across the blocks (notes at the end)."""
+    duplicates = Duplicates(str(path), "rows")
+    before: tuple[float, str] | None = None  # the last row's time and line
+    counters = {c: _Counter(path, c, options) for c in ("left", "right")}
+    for _, block in _table_blocks(path, _ENCODER_TABLE):
+        values, positions = block.values, _positions(block)
+        keep = duplicates.keep(values["t"], [values["left"], values["right"]], positions)
+        if not keep.all():
+            values = {k: v[keep] for k, v in values.items()}
+            positions = positions.kept(keep)
+        t = values["t"]
+        _check_increasing(path, t, positions, before)
+        if t.shape[0]:
+            before = (float(t[-1]), positions.name(t.shape[0] - 1))
+        left, right = (counters[c].counts(values[c], positions) for c in ("left", "right"))
+        yield EncoderSamples(t, left, right, origin=_origin(path, options, positions))
+    if duplicates.note is not None:
+        notes.append(duplicates.note)
+
+
+def _origin(path: Path, options: ReadOptions, positions: Positions) -> SampleOrigin:
+    return SampleOrigin(
         source=path.name,
         positions=positions,
         deltas_summed=options.counts is CountsMode.DELTA,
@@ -646,7 +701,32 @@ def read_encoders(path: Path, options: ReadOptions) -> tuple[EncoderSamples, lis
         counter_bits=options.counter_bits,
         max_wheel_speed_mps=options.max_wheel_speed_mps,
     )
-    return EncoderSamples(t_s=t, left=wheels["left"], right=wheels["right"], origin=origin), notes
+
+
+def read_encoders(
+    path: Path, options: ReadOptions
+) -> tuple[EncoderSamples | WheelStream, list[str]]:
+    """Read ``encoders.csv`` into cumulative counts (unwrapped, ticks summed), with notes.
+
+    A long file is read block by block and its counts are a
+    :class:`~odocov.log.WheelStream` (:func:`odocov.io.spool.gather`).
+
+    Raises:
+        LogFormatError: the file is not a table of encoder samples (the message names
+            the line and the column).
+    """
+    notes: list[str] = []
+    readings = 0
+
+    def blocks() -> Iterator[EncoderSamples]:
+        nonlocal readings
+        readings += 1  # read again only where no spool file can be written: notes once
+        return _encoder_blocks(path, options, notes if readings == 1 else [])
+
+    wheels = gather(blocks, _origin(path, options, Positions(PositionKind.LINE)))
+    if isinstance(wheels, OdometryTrack):  # cannot be: the blocks are encoder samples
+        raise TypeError("encoders.csv holds counts")
+    return wheels, notes
 
 
 # --- fixes.csv ------------------------------------------------------------------------------

@@ -18,7 +18,7 @@ from rosbags.interfaces import Connection
 
 from odocov.io.bag.fastdecode import RawBatch
 from odocov.io.bag.source import BagSource
-from odocov.log import EncoderSamples, Fixes, Log
+from odocov.log import EncoderSamples, Fixes, Log, WheelData, WheelStream
 from odocov.params import RobotParams
 from odocov.wheels import encoder_counts
 from tests.vehicles import ROBOT_TOML, SEED_VEHICLE
@@ -278,7 +278,13 @@ def ns(t_s: float) -> int:
 
 def counts(log: Log, vehicle: RobotParams = SEED_VEHICLE) -> EncoderSamples:
     """The log's wheel data as encoder counts of ``vehicle`` (as replay sees them)."""
-    return encoder_counts(log.wheels, vehicle)
+    return encoder_counts(held(log), vehicle)
+
+
+def held(log: Log) -> WheelData:
+    """The log's wheel data, which the test expects to be held in memory (a short log)."""
+    assert not isinstance(log.wheels, WheelStream), "a short log is held in memory"
+    return log.wheels
 
 
 def samples(log: Log) -> EncoderSamples:

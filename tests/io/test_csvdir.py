@@ -23,7 +23,7 @@ from odocov.io.csvdir import read_csv_log, write_csv_log
 from odocov.io.options import CountsMode, ReadOptions
 from odocov.log import Fixes, Log, WheelUnit, steps_from
 from odocov.wheels import encoder_counts
-from tests.io.bags import samples
+from tests.io.bags import held, samples
 from tests.io.csvlogs import ENCODERS, FIXES, FIXES_COV, make_log
 from tests.vehicles import SEED_VEHICLE
 
@@ -902,7 +902,7 @@ def test_any_cell_gives_a_log_or_one_line_naming_the_file(
         try:
             log = read_by(root, path, patch)
             assert isinstance(log, Log)
-            encoder_counts(log.wheels, SEED_VEHICLE)  # the plausibility check too
+            encoder_counts(held(log), SEED_VEHICLE)  # the plausibility check too
         except OdocovError as err:
             message = str(err)
             assert "\n" not in message

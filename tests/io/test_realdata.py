@@ -26,7 +26,7 @@ from odocov.io.options import TimeSource
 from odocov.log import OdometryTrack, WheelUnit
 from odocov.params import RobotParams
 from odocov.wheels import encoder_counts
-from tests.io.bags import samples
+from tests.io.bags import held, samples
 
 REALDATA = Path(__file__).resolve().parents[2] / "tests" / "data"
 
@@ -173,7 +173,7 @@ def test_husky_wheel_odometry() -> None:
     report, ds, _ = odometry_track(f"{RL}/test1.bag", "/husky_velocity_controller/odom")
     log = report.log
     assert len(log.wheels) == 3952
-    assert log.wheels.t_s[-1] - log.wheels.t_s[0] == pytest.approx(395.3, abs=0.05)
+    assert held(log).t_s[-1] - held(log).t_s[0] == pytest.approx(395.3, abs=0.05)
     assert np.sum(np.abs(ds)) == pytest.approx(359.0, rel=0.01)
     assert "encoder counts derived from nav_msgs/Odometry" in log.notes[0]
     assert len(log.fixes) == 989  # the GPS on /fix, the one reference candidate

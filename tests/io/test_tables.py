@@ -11,6 +11,7 @@ from odocov.io import read_log
 from odocov.io.tables import LOG_FORMATS, TRACK_COLUMNS, track_csv, truth_csv, write_run
 from odocov.simulate import SimulatedRun, parse_path, simulate_run
 from odocov.wheels import encoder_counts
+from tests.io.bags import held
 from tests.vehicles import SEED_VEHICLE
 
 N0 = SEED_VEHICLE.counts_per_revolution
@@ -59,7 +60,7 @@ def test_write_run_reads_back(tmp_path: Path, simulated: SimulatedRun, fmt: str,
     )
     assert path == tmp_path / "run" / name
     back = read_log(path)
-    counts = encoder_counts(back.wheels, SEED_VEHICLE)
+    counts = encoder_counts(held(back), SEED_VEHICLE)
     np.testing.assert_allclose(counts.left, run.encoders.left, atol=1e-6)
     np.testing.assert_allclose(back.fixes.pose, run.log.fixes.pose, rtol=1e-9)
     lines = (tmp_path / "run" / "truth.csv").read_text(encoding="utf-8").splitlines()

@@ -77,7 +77,7 @@ def read_bag(path: Path, options: ReadOptions | None = None) -> ReadReport:
         fixes = Fixes.empty()
         if selection.reference is not None:
             _, fixes, more, fix_stats = read_fixes(
-                bag, selection.reference, options, int(read.t_ns[0]), int(read.t_ns[-1])
+                bag, selection.reference, options, read.span_ns[0], read.span_ns[1]
             )
             notes += more
             stats[selection.reference.topic] = fix_stats

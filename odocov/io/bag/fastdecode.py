@@ -532,6 +532,15 @@ class Decoder:
         """
         return self.t_ns[: self.size], [c[: self.size] for c in self.columns]
 
+    def take(self) -> tuple[IntArray, list[npt.NDArray[Any]]]:
+        """(t_ns, columns) of the messages added since the last take; the decoder starts
+        again empty (its layouts kept), for a topic decoded block by block."""
+        result = self.result()
+        self.columns = [np.empty(self.capacity, dtype=d) for d in self.dtypes]
+        self.t_ns = np.empty(self.capacity, dtype=np.int64)
+        self.size = 0
+        return result
+
 
 def decode(
     plan: FieldPlan,

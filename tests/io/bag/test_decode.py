@@ -22,6 +22,7 @@ from tests.io.bags import (
     Stream,
     cov36,
     error_line,
+    held,
     joint_stream,
     samples,
     tick_streams,
@@ -305,6 +306,6 @@ def test_header_and_log_time_differ(kit: Kit) -> None:
         for ti in times(10)
     ]
     path = kit.write("lag", "ros1", [("/joint_states", JOINT_STATE, msgs)], ros)
-    log_t = read_log(path).wheels.t_s
-    head_t = read_log(path, ReadOptions(time=TimeSource.HEADER)).wheels.t_s
+    log_t = held(read_log(path)).t_s
+    head_t = held(read_log(path, ReadOptions(time=TimeSource.HEADER))).t_s
     np.testing.assert_allclose(log_t - head_t, 0.05, atol=1e-9)

@@ -25,6 +25,7 @@ from tests.io.bags import (
     Stream,
     cov36,
     error_line,
+    held,
     joint_stream,
     times,
 )
@@ -215,7 +216,7 @@ def test_tf_reference_replays_as_its_pose_twin(kit: Kit) -> None:
     )  # fmt: skip
     ros = kit.ros(False)
     scale = 2 * math.pi / kit.n0
-    enc_t = [round(t * 1e9) for t in log.wheels.t_s]
+    enc_t = [round(t * 1e9) for t in held(log).t_s]
     joints = [
         (ti, ros.joint_state(ti, ["left_wheel", "right_wheel"], [lt * scale, rt * scale]))
         for ti, lt, rt in zip(

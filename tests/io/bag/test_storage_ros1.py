@@ -16,7 +16,7 @@ from odocov.io.bag.storage_ros1 import Ros1Reader
 from odocov.log import Log
 from odocov.params import load_params
 from odocov.replay import replay
-from tests.io.bags import INT32, Kit, samples
+from tests.io.bags import INT32, Kit, held, samples
 
 
 def chunked_bag(kit: Kit, name: str, compression: str | None = None) -> tuple[Path, Log]:
@@ -90,7 +90,7 @@ def test_a_bag_without_its_index_is_read_by_scanning(
     whole, scanned = read_log(path), read_log(cut)
     why = "it has no index" if how == "index_pos 0" else "its index is missing"
     assert f"the ROS 1 bag was read by scanning its records: {why}" in " ".join(scanned.notes)
-    np.testing.assert_array_equal(scanned.wheels.t_s, whole.wheels.t_s)
+    np.testing.assert_array_equal(held(scanned).t_s, held(whole).t_s)
     np.testing.assert_array_equal(samples(scanned).left, samples(log).left)
     np.testing.assert_array_equal(scanned.fixes.pose, whole.fixes.pose)
     params = load_params(kit.params())
@@ -113,4 +113,4 @@ def test_a_last_chunk_cut_short_is_left_out(kit: Kit) -> None:
     assert 1400 < count < 1500
     n = len(log.wheels)  # the right topic may have lost one message more than the left
     assert n in (count - 1, count)
-    np.testing.assert_array_equal(log.wheels.t_s, read_log(path).wheels.t_s[:n])
+    np.testing.assert_array_equal(held(log).t_s, held(read_log(path)).t_s[:n])

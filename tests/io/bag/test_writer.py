@@ -24,7 +24,7 @@ from odocov.log import EncoderSamples, Fixes, Log, OdometryTrack, WheelUnit
 from odocov.params import load_params
 from odocov.propagation import Method
 from odocov.replay import replay
-from tests.io.bags import Kit, counts, samples
+from tests.io.bags import Kit, counts, held, samples
 
 BAG_FORMATS = ("mcap", "ros2-sqlite3", "ros1")
 SHAPES = ("jointstate", "ticks")
@@ -43,7 +43,7 @@ def test_round_trip(kit: Kit, fmt: str, shape: str) -> None:
     report = read_bag(path)
     back = report.log
     t_ns = np.round(enc.t_s * 1e9).astype(np.int64)
-    np.testing.assert_array_equal(back.wheels.t_s, t_ns / 1e9)
+    np.testing.assert_array_equal(held(back).t_s, t_ns / 1e9)
     if shape == "ticks":
         np.testing.assert_array_equal(samples(back).left, enc.left)
         np.testing.assert_array_equal(samples(back).right, enc.right)
@@ -124,7 +124,7 @@ def test_ros1_compressed(kit: Kit, compression: str) -> None:
     )
     back = read_log(packed)
     np.testing.assert_array_equal(samples(back).left, samples(plain).left)
-    np.testing.assert_array_equal(back.wheels.t_s, plain.wheels.t_s)
+    np.testing.assert_array_equal(held(back).t_s, held(plain).t_s)
 
 
 def test_mcap_zstd_chunks(kit: Kit) -> None:
