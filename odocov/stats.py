@@ -18,6 +18,7 @@ scipy to about 1e-12 relative over the ranges verification uses (the tests say s
 
 from __future__ import annotations
 
+import functools
 import math
 
 __all__ = [
@@ -100,6 +101,7 @@ def _chi2_pdf(x: float, dof: int) -> float:
     return math.exp((a - 1.0) * math.log(x) - 0.5 * x - a * math.log(2.0) - math.lgamma(a))
 
 
+@functools.lru_cache(maxsize=64)  # a few (p, dof) pairs per run, each asked for every log
 def chi2_quantile(p: float, dof: int) -> float:
     """The x with P(X <= x) = p: 5.991 for (0.95, 2), 7.815 for (0.95, 3).
 
