@@ -56,11 +56,12 @@ def timed(run: Callable[[], object], repeat: int) -> dict[str, float]:
     """Median, min and max seconds of ``repeat`` runs (after one warm-up run)."""
     run()
     seconds = []
+    before = load1()
     for _ in range(repeat):
         started = time.perf_counter()
         run()
         seconds.append(time.perf_counter() - started)
-    return {"median": statistics.median(seconds), "min": min(seconds), "max": max(seconds)}
+    return {**spread(seconds), "load1_before": before, "load1_after": load1(), "runs": repeat}
 
 
 # -- baselines ---------------------------------------------------------------------------
@@ -124,21 +125,34 @@ def worker(which: str, path: Path) -> None:
     print(json.dumps({"seconds": seconds, "peak_rss_mb": peak_mb(), "result": result}))
 
 
+def load1() -> float:
+    """The 1-minute load average."""
+    return os.getloadavg()[0]
+
+
+def spread(values: list[float]) -> dict[str, float]:
+    """Median, minimum and maximum."""
+    return {"median": statistics.median(values), "min": min(values), "max": max(values)}
+
+
 def measure(which: str, path: Path, repeat: int) -> dict[str, Any]:
+    """``repeat`` runs of one figure, each in a fresh process, with the load before each."""
     runs = []
     for _ in range(repeat):
+        before = load1()
         proc = subprocess.run(
             [sys.executable, __file__, "--worker", which, str(path)],
             check=True,
             capture_output=True,
             text=True,
         )
-        runs.append(json.loads(proc.stdout.strip().splitlines()[-1]))
-    seconds = [r["seconds"] for r in runs]
-    peaks = [r["peak_rss_mb"] for r in runs]
+        runs.append({**json.loads(proc.stdout.strip().splitlines()[-1]), "load1": before})
     return {
-        "seconds": {"median": statistics.median(seconds), "min": min(seconds), "max": max(seconds)},
-        "peak_rss_mb": statistics.median(peaks),
+        "seconds": spread([r["seconds"] for r in runs]),
+        "peak_rss_mb": statistics.median(r["peak_rss_mb"] for r in runs),
+        "peak_rss_mb_range": spread([r["peak_rss_mb"] for r in runs]),
+        "load1": spread([r["load1"] for r in runs]),
+        "runs": repeat,
         "result": runs[0]["result"],
     }
 
@@ -174,7 +188,8 @@ def many_logs(root: Path, repeat: int) -> dict[str, Any]:
     print(f"1000 short logs, fresh process each ({repeat} runs), after the imports")
     for name, m in figures.items():
         s = m["seconds"]
-        print(f"  {name:20s} {s['median']:7.3f} s   (min {s['min']:.3f}, max {s['max']:.3f})")
+        print(f"  {name:20s} {s['median']:7.3f} s   (min {s['min']:.3f}, max {s['max']:.3f})"
+              f"   load {m['load1']['min']:.1f}-{m['load1']['max']:.1f}")  # fmt: skip
     return figures
 
 
@@ -199,7 +214,8 @@ def long_log(root: Path, rows: int, repeat: int) -> dict[str, Any]:
         figures[which] = m
         s = m["seconds"]
         print(f"  {which:14s} {s['median']:7.2f} s (min {s['min']:.2f}, max {s['max']:.2f})"
-              f"   peak RSS {m['peak_rss_mb']:6.0f} MB")  # fmt: skip
+              f"   peak RSS {m['peak_rss_mb']:6.0f} MB   load {m['load1']['min']:.1f}-"
+              f"{m['load1']['max']:.1f}")  # fmt: skip
     return figures
 
 
@@ -207,7 +223,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--rows", type=int, default=10_000_000, help="rows of the long log")
     parser.add_argument("--repeat", type=int, default=200, help="runs of the short-log figure")
-    parser.add_argument("--repeat-process", type=int, default=3, help="fresh processes a figure")
+    parser.add_argument("--repeat-process", type=int, default=5, help="fresh processes a figure")
     parser.add_argument("--write", action="store_true", help=f"write the figures to {RESULTS}")
     parser.add_argument("--worker", nargs=2, help=argparse.SUPPRESS)
     args = parser.parse_args()

@@ -7,7 +7,11 @@ baseline is the straightforward loop a newcomer would write (seed eq. 1, one num
 update per step), timed in the same process, so the ratio says what the vectorised
 form buys on this machine.
 
-Run:  python benchmarks/bench_propagation.py [--steps 1000000] [--json out.json]
+Every figure is the median of ``--repeats`` runs (default 5) with its range and the
+1-minute load average. The cosine and sine of as many headings are timed too, to show
+their share of a batch step.
+
+Run:  python benchmarks/bench_propagation.py [--steps 1000000] [--write | --json out.json]
 """
 
 from __future__ import annotations
@@ -15,7 +19,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
+import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -24,6 +30,8 @@ import numpy as np
 
 from odocov.params import ModelForm, ModelUncertainty, RobotParams
 from odocov.propagation import Integration, Method, default_integration, make_propagator, propagate
+
+RESULTS = Path(__file__).parent / "results" / "propagation.json"
 
 
 def _params() -> RobotParams:
@@ -46,13 +54,32 @@ def _counts(steps: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarra
     return np.round(base + turn), np.round(base - turn)
 
 
-def _best_of(fn: Callable[[], object], repeats: int) -> float:
-    best = math.inf
+def _runs(fn: Callable[[], object], repeats: int) -> dict[str, float]:
+    """Median, min and max seconds of ``repeats`` runs (after one warm-up), and the
+    1-minute load average before and after."""
+    fn()
+    load_before = os.getloadavg()[0]
+    seconds = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        seconds.append(time.perf_counter() - t0)
+    return {
+        "median_s": statistics.median(seconds),
+        "min_s": min(seconds),
+        "max_s": max(seconds),
+        "load1_before": load_before,
+        "load1_after": os.getloadavg()[0],
+        "runs": repeats,
+    }
+
+
+def _rate(steps: int, r: dict[str, float]) -> str:
+    """M steps/s at the median, and over the range of runs."""
+    return (
+        f"{steps / r['median_s'] / 1e6:5.1f} M steps/s"
+        f" ({steps / r['max_s'] / 1e6:.1f}-{steps / r['min_s'] / 1e6:.1f})"
+    )
 
 
 def _naive_exact(nr: np.ndarray, nl: np.ndarray, p: RobotParams) -> np.ndarray:
@@ -82,10 +109,11 @@ def _naive_exact(nr: np.ndarray, nl: np.ndarray, p: RobotParams) -> np.ndarray:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1_000_000)
-    parser.add_argument("--stream-steps", type=int, default=200_000)
+    parser.add_argument("--stream-steps", type=int, default=50_000)
     parser.add_argument("--baseline-steps", type=int, default=100_000)
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--json", type=Path, help="also write the figures here")
+    parser.add_argument("--repeats", type=int, default=5, help="runs of each figure (median)")
+    parser.add_argument("--write", action="store_true", help=f"write the figures to {RESULTS}")
+    parser.add_argument("--json", type=Path, help="write the figures here")
     args = parser.parse_args()
 
     rng = np.random.default_rng(0)
@@ -96,27 +124,37 @@ def main() -> None:
         "python": platform.python_version(),
         "numpy": np.__version__,
         "machine": platform.machine(),
+        "repeats": args.repeats,
     }
-    print(f"batch propagation, {args.steps:,} steps (best of {args.repeats})")
+    print(f"batch propagation, {args.steps:,} steps (median of {args.repeats}, min-max)")
     runs = [(m, default_integration(m)) for m in Method] + [(Method.EXACT, Integration.EULER)]
     for method, scheme in runs:
         name = f"{method.value} {scheme.value}"
-        t_end = _best_of(
+        t_end = _runs(
             lambda m=method, s=scheme: propagate(nr, nl, p, method=m, integration=s),
             args.repeats,
         )
         every = np.arange(args.steps + 1)
-        t_all = _best_of(
+        t_all = _runs(
             lambda m=method, s=scheme, at=every: propagate(
                 nr, nl, p, method=m, integration=s, at=at
             ),
             args.repeats,
         )
-        rate_end, rate_all = args.steps / t_end / 1e6, args.steps / t_all / 1e6
-        print(f"  {name:14s} endpoint only {rate_end:6.1f} M steps/s ({t_end * 1e3:.0f} ms)"
-              f"   every step's C {rate_all:6.1f} M steps/s ({t_all * 1e3:.0f} ms)")  # fmt: skip
-        results[f"batch_{method.value}_{scheme.value}_endpoint_msteps_per_s"] = rate_end
-        results[f"batch_{method.value}_{scheme.value}_all_steps_msteps_per_s"] = rate_all
+        print(f"  {name:14s} endpoint only {_rate(args.steps, t_end)}"
+              f"   every step's C {_rate(args.steps, t_all)}"
+              f"   load {t_end['load1_before']:.1f}-{t_all['load1_after']:.1f}")  # fmt: skip
+        results[f"batch_{method.value}_{scheme.value}_endpoint"] = t_end
+        results[f"batch_{method.value}_{scheme.value}_all_steps"] = t_all
+
+    # What the headings' cosine and sine alone cost, for the same number of steps.
+    heading = np.cumsum((nr - nl) * 1e-4)
+    trig = _runs(lambda: (np.cos(heading), np.sin(heading)), args.repeats)
+    share = trig["median_s"] / results["batch_exact_arc_endpoint"]["median_s"]  # type: ignore[index]
+    print(f"  cos and sin of {args.steps:,} headings: {trig['median_s'] * 1e3:.0f} ms"
+          f" ({trig['min_s'] * 1e3:.0f}-{trig['max_s'] * 1e3:.0f}), {100 * share:.0f} % of"
+          " the exact arc endpoint-only time")  # fmt: skip
+    results["cos_sin"] = trig
 
     print(f"streaming propagation, {args.stream_steps:,} steps")
     sr, sl = nr[: args.stream_steps].tolist(), nl[: args.stream_steps].tolist()
@@ -128,26 +166,33 @@ def main() -> None:
             for a, b in zip(sr, sl, strict=True):
                 step(a, b)
 
-        t = _best_of(run, 1)
-        us = t / args.stream_steps * 1e6
-        print(f"  {method.value} {default_integration(method).value:8s} {us:5.2f} us per step")
+        r = _runs(run, args.repeats)
+        us = r["median_s"] / args.stream_steps * 1e6
+        low, high = (r[k] / args.stream_steps * 1e6 for k in ("min_s", "max_s"))
+        print(f"  {method.value} {default_integration(method).value:8s} {us:5.2f} us per step"
+              f" ({low:.2f}-{high:.2f})")  # fmt: skip
+        results[f"stream_{method.value}"] = r
         results[f"stream_{method.value}_us_per_step"] = us
 
     k = args.baseline_steps
     euler = Integration.EULER
-    t_naive = _best_of(lambda: _naive_exact(nr[:k], nl[:k], p), 1)
-    t_batch = _best_of(lambda: propagate(nr[:k], nl[:k], p, integration=euler), args.repeats)
+    t_naive = _runs(lambda: _naive_exact(nr[:k], nl[:k], p), args.repeats)
+    t_batch = _runs(lambda: propagate(nr[:k], nl[:k], p, integration=euler), args.repeats)
     naive_c = _naive_exact(nr[:k], nl[:k], p)
     batch_c = propagate(nr[:k], nl[:k], p, integration=euler).cov[0]
     agree = float(np.abs(naive_c - batch_c).max() / np.abs(batch_c).max())
-    print(f"baseline: textbook numpy loop (exact method, euler), {k:,} steps")
-    print(f"  loop {k / t_naive / 1e6:.3f} M steps/s, batch {k / t_batch / 1e6:.1f} M steps/s:"
-          f" batch is {t_naive / t_batch:.0f}x faster (results agree to {agree:.1e})")  # fmt: skip
-    results["baseline_loop_msteps_per_s"] = k / t_naive / 1e6
-    results["batch_over_loop"] = t_naive / t_batch
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2) + "\n")
+    ratio = t_naive["median_s"] / t_batch["median_s"]
+    print(f"baseline: textbook numpy loop (exact method, euler), {k:,} steps, same process")
+    print(f"  loop {_rate(k, t_naive)}, batch {_rate(k, t_batch)}:"
+          f" batch is {ratio:.0f}x faster (results agree to {agree:.1e})")  # fmt: skip
+    results["baseline_loop"] = t_naive
+    results["baseline_batch"] = t_batch
+    results["batch_over_loop"] = ratio
+    target = args.json or (RESULTS if args.write else None)
+    if target is not None:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(json.dumps(results, indent=2) + "\n")
+        print(f"figures written to {target}")
 
 
 if __name__ == "__main__":

@@ -18,14 +18,15 @@ imports (so that the peak resident memory belongs to that one run):
 Every figure is the median of ``--repeat`` runs (default 5) with its minimum and
 maximum; the three kinds of run take turns, so that a busy moment of the machine
 hits all of them alike, and the load average (``/proc/loadavg``) before and after
-is recorded. Both readers must give the same endpoint. The message bytes are made
+every run and the whole is recorded. Both readers must give the same endpoint. The
+message bytes are made
 by serialising one message with rosbags and patching time stamp and positions with
 numpy (checked against rosbags' serialiser on a sample); that only keeps
 generation fast, the containers are written by rosbags' own writers.
 
     python benchmarks/bench_readers.py                 # 300 000 messages
     python benchmarks/bench_readers.py --messages 1000000 --raw --write
-    python benchmarks/bench_readers.py --messages 10000000 --repeat 1 --no-baseline
+    python benchmarks/bench_readers.py --messages 10000000 --no-baseline --dir /var/tmp/bags
 
 ``--raw`` also times reading the raw messages of the .mcap file alone: through
 AnyReader, through the ``mcap`` library, and through odocov's fast path.
@@ -191,6 +192,24 @@ def write_logs(root: Path, n: int, rate_hz: float, formats: tuple[str, ...]) -> 
     return paths
 
 
+def bags(root: Path, n: int, rate_hz: float, formats: tuple[str, ...]) -> dict[str, Path]:
+    """The bags of :func:`write_logs` in ``root``: those already there for the same
+    message count (``root/N``) are reused, the others written."""
+    folder = root / str(n)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    for fmt in formats:
+        existing = folder / {"mcap": "run.mcap", "ros1": "run.bag"}.get(fmt, f"run_{fmt}")
+        done = folder / f".{fmt}.complete"
+        if done.exists():
+            print(f"  reusing {existing}", flush=True)
+            paths[fmt] = existing
+            continue
+        paths.update(write_logs(folder, n, rate_hz, (fmt,)))
+        done.touch()
+    return paths
+
+
 # -- the two readers (run inside a worker) ------------------------------------------------
 
 
@@ -301,11 +320,15 @@ def worker(which: str, path: Path, params_path: Path, out: Path) -> None:
 
 
 def measure(which: str, path: Path, params_path: Path, out: Path) -> dict[str, Any]:
+    """One run in a fresh process, with the 1-minute load average before and after it."""
+    load_before = loadavg()[0]
     proc = subprocess.run(
         [sys.executable, __file__, "--worker", which, str(path), str(params_path), str(out)],
         check=True, capture_output=True, text=True,
     )  # fmt: skip
-    return dict(json.loads(proc.stdout.strip().splitlines()[-1]))
+    run = dict(json.loads(proc.stdout.strip().splitlines()[-1]))
+    run["load1_before"], run["load1_after"] = load_before, loadavg()[0]
+    return run
 
 
 def loadavg() -> list[float]:
@@ -342,6 +365,9 @@ def main() -> None:
     parser.add_argument("--raw", action="store_true", help="also time raw .mcap reading")
     parser.add_argument("--write", action="store_true", help="write benchmarks/results/")
     parser.add_argument("--json", type=Path, help="write the figures to this file")
+    parser.add_argument(
+        "--dir", type=Path, help="write the bags here, or reuse those already there (kept)"
+    )
     parser.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
@@ -372,7 +398,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="odocov-bench-") as tmp:
         root = Path(tmp)
         params_path = ROBOT_TOML
-        paths = write_logs(root, args.messages, args.rate, formats)
+        paths = bags(args.dir or root, args.messages, args.rate, formats)
         report["loadavg_after_writing"] = loadavg()
         for fmt, path in paths.items():
             runs: dict[str, list[dict[str, Any]]] = {k: [] for k in kinds}
@@ -394,6 +420,7 @@ def main() -> None:
                     "seconds": summary(runs[kind], "seconds"),
                     "peak_rss_mb": summary(runs[kind], "peak_rss_mb"),
                     "rss_before_mb": summary(runs[kind], "rss_before_mb"),
+                    "load1": summary(runs[kind], "load1_before"),
                 }
             line = f"  {fmt:8s} cat {spread(entry['cat']['seconds'], digits=3)}"
             line += f"   odocov {spread(entry['odocov']['seconds'])}"
@@ -405,6 +432,8 @@ def main() -> None:
                 line += f"   baseline {spread(entry['baseline']['seconds'])}"
                 line += f" peak {entry['baseline']['peak_rss_mb']['median']:.0f} MB"
                 line += f"   speed-up {spread(entry['speedup'], unit='x', digits=1)}"
+            load = entry["odocov"]["load1"]
+            line += f"   load {load['min']:.1f}-{load['max']:.1f}"
             report["results"][fmt] = entry
             print(line, flush=True)
         if args.raw and "mcap" in paths:
