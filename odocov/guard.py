@@ -26,7 +26,7 @@ from odocov.errors import OdocovError
 from odocov.log import Log, OdometryTrack, WheelStream, first_nonfinite
 from odocov.params import RobotParams
 from odocov.propagation import Integration, Method, Propagation, default_integration
-from odocov.replay import Replay, run_start
+from odocov.replay import Replay, Start, run_start
 from odocov.verify import RunCheck
 
 __all__ = [
@@ -109,15 +109,17 @@ def _first_nonfinite(
     method: Method,
     start_pose: npt.ArrayLike | None,
     integration: Integration | None = None,
+    start: Start | None = None,
 ) -> tuple[int, Kept] | None:
-    """The first step k whose pose or covariance is not finite, with the replay that kept it."""
-    start = run_start(log, start_pose)
+    """The first step k whose pose or covariance is not finite, with the replay that kept it
+    (``start``: the run's start, already decided; None: decided from ``start_pose``)."""
+    begin = run_start(log, start_pose) if start is None else start
     scheme = default_integration(method) if integration is None else integration
 
     def replayed(every: int | None = None, poses: tuple[int, int] | None = None) -> Kept:
         return propagate_log(
-            log.wheels, params, method, integration=scheme, pose0=start.pose, cov0=start.cov,
-            t_start=start.t_s, at_times=np.zeros(0), track_every=every, keep_range=poses,
+            log.wheels, params, method, integration=scheme, pose0=begin.pose, cov0=begin.cov,
+            t_start=begin.t_s, at_times=np.zeros(0), track_every=every, keep_range=poses,
         )  # fmt: skip
 
     stride = max(1, math.ceil(len(log.wheels) / _COARSE_POINTS))
@@ -166,8 +168,9 @@ def _nonfinite_error(
     method: Method,
     start_pose: npt.ArrayLike | None,
     integration: Integration,
+    start: Start | None = None,
 ) -> NonFiniteError:
-    found = _first_nonfinite(log, params, method, start_pose, integration)
+    found = _first_nonfinite(log, params, method, start_pose, integration, start)
     if found is None:  # not the propagation: the tests at the fixes (check_log_values passed)
         return NonFiniteError(f"{log.source}: the test at a reference fix is not finite")
     k, kept = found
@@ -195,15 +198,14 @@ def check_run_finite(run: RunCheck, log: Log, params: RobotParams) -> None:
         NonFiniteError: naming the log and the first step that is not finite.
     """
     fixes = run.fixes
-    heading_known = np.isfinite(fixes.reference[:, 2])
     if (
         _all_finite(run.start.pose, run.start.cov, fixes.odometry, fixes.cov_odo)
         and _all_finite(run.track_pose, run.track_cov)
         and not np.any(np.isnan(fixes.d2))
-        and not np.any(np.isnan(fixes.d2_pose) & heading_known)
+        and not np.any(np.isnan(fixes.d2_pose) & fixes.pose_tested)
     ):
         return
-    raise _nonfinite_error(log, params, run.method, None, run.integration)
+    raise _nonfinite_error(log, params, run.method, None, run.integration, run.start)
 
 
 def check_replay_finite(
@@ -211,13 +213,16 @@ def check_replay_finite(
 ) -> None:
     """Refuse a replay whose endpoint, wanted poses or track are not finite.
 
+    The run is replayed again from the replay's own start (``result.start``) to find the
+    step; ``start_pose`` is not used (it is kept so that older calls still work).
+
     Raises:
         NonFiniteError: naming the log and the first step that is not finite.
     """
     rows = [result.end, result.at] + ([result.track] if result.track is not None else [])
     if all(bool(_finite_rows(r).all()) for r in rows):
         return
-    raise _nonfinite_error(log, params, result.method, start_pose, result.integration)
+    raise _nonfinite_error(log, params, result.method, None, result.integration, result.start)
 
 
 @contextlib.contextmanager
