@@ -60,6 +60,7 @@ __all__ = [
     "WorkerDied",
     "default_jobs",
     "jobs_for",
+    "parallel_jobs",
     "run_in_processes",
     "verify_paths",
 ]
@@ -105,19 +106,35 @@ def _log_bytes(path: Path) -> int:
     return 0
 
 
+def parallel_jobs() -> int:
+    """Every core (:func:`default_jobs`), unless other work already takes them all.
+
+    When the 1-minute load average is at least the number of cores, one process: on 2
+    cores with two busy processes beside it, verify of 1000 short logs took 1.17x as
+    long with two workers as with one, for 21 % more CPU, while on an idle machine two
+    took 0.60x (benchmarks/bench_verify.py, README "Performance").
+    """
+    cores = default_jobs()
+    try:
+        load = os.getloadavg()[0]
+    except OSError:  # no load average: assume the cores are free
+        return cores
+    return 1 if load >= cores else cores
+
+
 def jobs_for(logs: Sequence[Path]) -> int:
     """The processes to verify these logs in, when the caller does not say.
 
-    Every core (:func:`default_jobs`) for a set of at least :data:`PARALLEL_FROM_LOGS`
-    logs or :data:`PARALLEL_FROM_BYTES` bytes, else this process alone.
+    :func:`parallel_jobs` for a set of at least :data:`PARALLEL_FROM_LOGS` logs or
+    :data:`PARALLEL_FROM_BYTES` bytes, else this process alone.
     """
     if len(logs) >= PARALLEL_FROM_LOGS:
-        return default_jobs()
+        return parallel_jobs()
     total = 0
     for path in logs:
         total += _log_bytes(path)
         if total >= PARALLEL_FROM_BYTES:
-            return default_jobs()
+            return parallel_jobs()
     return 1
 
 

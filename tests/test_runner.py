@@ -340,7 +340,10 @@ def test_warnings_while_reading_become_notes_of_the_run(
     assert [r.notes for r in result.runs] == [("warning: clock jumped by 3 s",)] * 2
 
 
-def test_without_jobs_a_small_set_stays_in_this_process(logs: list[Path], tmp_path: Path) -> None:
+def test_without_jobs_a_small_set_stays_in_this_process(
+    logs: list[Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.2, 0.2, 0.2))  # an idle machine
     assert runner.jobs_for(logs) == 1
     assert runner.jobs_for(logs * 6) == runner.default_jobs()  # 36 logs
     big = tmp_path / "big.mcap"
@@ -348,3 +351,21 @@ def test_without_jobs_a_small_set_stays_in_this_process(logs: list[Path], tmp_pa
         stream.truncate(runner.PARALLEL_FROM_BYTES)
     assert runner.jobs_for([logs[0], big]) == runner.default_jobs()
     assert runner.jobs_for([tmp_path / "missing"]) == 1
+
+
+def test_without_jobs_a_busy_machine_gets_one_process(
+    logs: list[Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cores = runner.default_jobs()
+    monkeypatch.setattr(os, "getloadavg", lambda: (cores - 0.5, 0.0, 0.0))
+    assert runner.parallel_jobs() == cores
+    assert runner.jobs_for(logs * 6) == cores
+    monkeypatch.setattr(os, "getloadavg", lambda: (float(cores), 0.0, 0.0))
+    assert runner.parallel_jobs() == 1
+    assert runner.jobs_for(logs * 6) == 1
+
+    def no_load() -> tuple[float, float, float]:
+        raise OSError("no load average")
+
+    monkeypatch.setattr(os, "getloadavg", no_load)
+    assert runner.parallel_jobs() == cores

@@ -75,7 +75,7 @@ OUT_FILES = ("report.html", "report.json", "path.png", "endpoints.png", "d2.png"
     "-j",
     type=IntRange(min=1),
     help="Verify logs in this many processes (default: every core for 32 logs or 32 MB of logs"
-    " and more, else one).",
+    " and more, unless the load average already reaches the number of cores; else one).",
 )
 @start_options(given=False)
 @log_options
