@@ -1,15 +1,15 @@
 """A log's wheel data read once: held in memory when short, spooled to disk when long.
 
 Readers decode a log's wheel data block by block (a CSV block of lines, an MCAP chunk,
-a sqlite3 window). :func:`gather` takes those blocks: while they hold at most
-:data:`HOLD_SAMPLES` samples they stay in memory and become one
-:class:`~odocov.log.EncoderSamples` (or :class:`~odocov.log.OdometryTrack`) as before;
-beyond that they go, as raw numbers (24 bytes a sample), to an unlinked temporary file,
-and the log's wheel data are a :class:`~odocov.log.WheelStream` that reads them back
-block by block. So a log is decoded once, memory stays bounded however long it is, and
-what the first reading learnt (how many samples, their first and last time, the first
-that is not finite) is known before anything else reads it. Where no temporary file can
-be written, the stream decodes the log again instead.
+a sqlite3 window). :func:`gather` takes those blocks: a log of one block is that block,
+an :class:`~odocov.log.EncoderSamples` (or :class:`~odocov.log.OdometryTrack`) as
+before; while more blocks hold at most :data:`HOLD_SAMPLES` samples they stay in memory
+as read, and the log's wheel data are a :class:`~odocov.log.WheelStream` over them;
+beyond that they go, as raw numbers (24 bytes a sample), to an unlinked temporary
+file, which the stream reads back block by block. So a log is decoded once, memory
+stays bounded however long it is, and what the first reading learnt (how many samples,
+their first and last time, the first that is not finite) is known before anything else
+reads it. Where no temporary file can be written, the stream decodes the log again.
 """
 
 from __future__ import annotations
@@ -150,7 +150,8 @@ def gather(
         hold: samples a log may have and be held (default :data:`HOLD_SAMPLES`).
 
     Returns:
-        The wheel data in memory (the blocks joined), or a :class:`WheelStream`.
+        The wheel data of a log of one block, or a :class:`WheelStream` (of the blocks
+        held in memory, or spooled).
 
     Raises:
         Whatever ``read`` raises (the log is malformed).
@@ -187,10 +188,13 @@ def gather(
         elif spool is not None:
             spool.write(data)
     if spool is None and not spool_failed:
-        if len(held) == 1:  # a short log: one block, as read
-            return held[0]
-        return join_blocks(held or [seen or _empty(origin)], origin)
-    reader = _spooled(spool, unit, origin) if spool is not None else _decoded(read)
+        if len(held) <= 1:  # a short log: one block, as read
+            return held[0] if held else join_blocks([seen or _empty(origin)], origin)
+        reader = _held(held)  # the blocks as read: no copy of them joined
+    elif spool is not None:
+        reader = _spooled(spool, unit, origin)
+    else:
+        reader = _decoded(read)
     return WheelStream(unit, count, t_first, t_last, reader, origin, nonfinite)
 
 
@@ -199,6 +203,16 @@ def _spooled(
 ) -> Callable[[], Iterator[WheelBlock]]:
     def reader() -> Iterator[WheelBlock]:
         return spool.read(unit, origin)
+
+    return reader
+
+
+def _held(blocks: list[WheelData]) -> Callable[[], Iterator[WheelBlock]]:
+    def reader() -> Iterator[WheelBlock]:
+        first = 0
+        for data in blocks:
+            yield WheelBlock(first, data)
+            first += len(data)
 
     return reader
 

@@ -287,6 +287,13 @@ def held(log: Log) -> WheelData:
     return log.wheels
 
 
+def whole(log: Log) -> EncoderSamples:
+    """The log's encoder samples in memory, a log read in several blocks joined."""
+    wheels = log.wheels.materialize() if isinstance(log.wheels, WheelStream) else log.wheels
+    assert isinstance(wheels, EncoderSamples), type(wheels)
+    return wheels
+
+
 def samples(log: Log) -> EncoderSamples:
     """The log's wheel data, which the test expects to be encoder samples."""
     assert isinstance(log.wheels, EncoderSamples), type(log.wheels)

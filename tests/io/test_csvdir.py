@@ -23,7 +23,7 @@ from odocov.io.csvdir import read_csv_log, write_csv_log
 from odocov.io.options import CountsMode, ReadOptions
 from odocov.log import Fixes, Log, WheelUnit, steps_from
 from odocov.wheels import encoder_counts
-from tests.io.bags import held, samples
+from tests.io.bags import held, samples, whole
 from tests.io.csvlogs import ENCODERS, FIXES, FIXES_COV, make_log
 from tests.vehicles import SEED_VEHICLE
 
@@ -772,11 +772,11 @@ def read_by(root: Path, path: str, monkeypatch: pytest.MonkeyPatch) -> Log:
 
 def assert_same_log(log: Log, expected: Log) -> None:
     for name in ("t_s", "left", "right"):
-        actual, wanted = getattr(samples(log), name), getattr(samples(expected), name)
+        actual, wanted = getattr(whole(log), name), getattr(whole(expected), name)
         assert actual.dtype == wanted.dtype
         np.testing.assert_array_equal(actual, wanted)
     assert log.notes == expected.notes
-    origin, reference = samples(log).origin, samples(expected).origin
+    origin, reference = whole(log).origin, whole(expected).origin
     assert origin is not None and reference is not None
     n = len(log.wheels)
     assert [origin.positions.of(i) for i in range(n)] == [
@@ -795,7 +795,7 @@ def test_every_way_and_block_size_reads_the_same(
     monkeypatch.setattr(csvdir, "BLOCK_BYTES", block_bytes)
     log = read_by(root, path, monkeypatch)
     assert_same_log(log, expected)
-    origin = samples(log).origin
+    origin = whole(log).origin
     assert origin is not None
     lines = [origin.positions.of(i) for i in range(5)]
     assert lines == ([4, 5, 8, 10, 11] if text == TRICKY else [2, 3, 4, 5, 6])  # 9 repeats 8

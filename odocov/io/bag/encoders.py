@@ -146,30 +146,26 @@ class _Reading:
                 self.resolve, self.slow)  # fmt: skip
         source = iter([decode_topic(*args)]) if self.whole else decode_blocks(*args)
         policy = Settle(self.bag, self.topic, self.options.time, cumulative=self.cumulative)
+        pending: Decoded | None = None  # a block waits: the message held back joins the last
         for decoded in source:
             self.stats = decoded.stats
             done = policy.block(prepare(decoded) if prepare is not None else decoded)
             if done.t_ns.shape[0]:
-                yield self._seen(done)
+                if pending is not None:
+                    yield self._seen(pending)
+                pending = done
         held, self.notes = policy.finish()
         if held is not None:
-            yield self._seen(held)
+            pending = held if pending is None else _joined([pending, held])
+        if pending is not None:
+            yield self._seen(pending)
 
     def joined(self, prepare: Callable[[Decoded], Decoded] | None = None) -> Decoded:
         """All of :meth:`blocks` as one."""
         parts = list(self.blocks(prepare))
         if not parts:
             raise _NoSamples(self.topic)
-        first = parts[0]
-        if len(parts) == 1:
-            return first
-        return Decoded(
-            first.topic,
-            np.concatenate([p.t_ns for p in parts]),
-            [np.concatenate(c) for c in zip(*(p.columns for p in parts), strict=True)],
-            np.concatenate([p.index for p in parts]),
-            first.stats,
-        )
+        return _joined(parts)
 
     def _seen(self, decoded: Decoded) -> Decoded:
         if self.first_ns is None:
@@ -183,6 +179,20 @@ class _Reading:
         if self.first_ns is None or self.last_ns is None:
             raise _NoSamples(self.topic)
         return self.first_ns, self.last_ns
+
+
+def _joined(parts: list[Decoded]) -> Decoded:
+    """Consecutive blocks of a topic as one."""
+    first = parts[0]
+    if len(parts) == 1:
+        return first
+    return Decoded(
+        first.topic,
+        np.concatenate([p.t_ns for p in parts]),
+        [np.concatenate(c) for c in zip(*(p.columns for p in parts), strict=True)],
+        np.concatenate([p.index for p in parts]),
+        first.stats,
+    )
 
 
 class _NoSamples(Exception):
