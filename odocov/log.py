@@ -340,8 +340,27 @@ class WheelUnit(enum.Enum):
     RADIANS = "radians"  # wheel angles: sensor_msgs/JointState positions
 
 
+class _TimeSeries:
+    """Length and time span of wheel data held in memory (``t_s``: (N,) times [s])."""
+
+    t_s: FloatArray
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+    @property
+    def t_first_s(self) -> float:
+        """Time of the first sample [s] (there must be one)."""
+        return float(self.t_s[0])
+
+    @property
+    def t_last_s(self) -> float:
+        """Time of the last sample [s] (there must be one)."""
+        return float(self.t_s[-1])
+
+
 @dataclass(frozen=True)
-class EncoderSamples:
+class EncoderSamples(_TimeSeries):
     """Cumulative wheel readings in time: encoder counts or wheel angles.
 
     Attributes:
@@ -370,19 +389,6 @@ class EncoderSamples:
         if not (self.t_s.shape == self.left.shape == self.right.shape):
             raise ValueError("t_s, left and right must have the same length")
 
-    def __len__(self) -> int:
-        return int(self.t_s.shape[0])
-
-    @property
-    def t_first_s(self) -> float:
-        """Time of the first sample [s] (the samples must not be empty)."""
-        return float(self.t_s[0])
-
-    @property
-    def t_last_s(self) -> float:
-        """Time of the last sample [s] (the samples must not be empty)."""
-        return float(self.t_s[-1])
-
     def require_counts(self) -> None:
         """Raise ValueError unless the samples are counts."""
         if self.unit is not WheelUnit.COUNTS:
@@ -408,7 +414,7 @@ class EncoderSamples:
 
 
 @dataclass(frozen=True)
-class OdometryTrack:
+class OdometryTrack(_TimeSeries):
     """Poses the drive controller integrated and published (``nav_msgs/Odometry``), in time.
 
     The stand-in for wheel data in a log without raw counts; its increments become
@@ -429,19 +435,6 @@ class OdometryTrack:
         object.__setattr__(self, "pose", _frozen(self.pose, (3,)))
         if self.pose.shape[0] != self.t_s.shape[0]:
             raise ValueError("t_s and pose must have the same length")
-
-    def __len__(self) -> int:
-        return int(self.t_s.shape[0])
-
-    @property
-    def t_first_s(self) -> float:
-        """Time of the first pose [s] (the track must not be empty)."""
-        return float(self.t_s[0])
-
-    @property
-    def t_last_s(self) -> float:
-        """Time of the last pose [s] (the track must not be empty)."""
-        return float(self.t_s[-1])
 
 
 #: What a log holds of the wheels: counts or angles, or the controller's odometry.
