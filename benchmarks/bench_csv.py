@@ -225,6 +225,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=200, help="runs of the short-log figure")
     parser.add_argument("--repeat-process", type=int, default=5, help="fresh processes a figure")
     parser.add_argument("--write", action="store_true", help=f"write the figures to {RESULTS}")
+    parser.add_argument("--json", type=Path, help="write the figures to this file")
     parser.add_argument("--worker", nargs=2, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
@@ -243,10 +244,11 @@ def main() -> None:
         report["long_log"] = long_log(Path(tmp), args.rows, args.repeat_process)
     report["load_after"] = load()
     print(f"load average before: {report['load_before']}; after: {report['load_after']}")
-    if args.write:
-        RESULTS.parent.mkdir(parents=True, exist_ok=True)
-        RESULTS.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-        print(f"figures written to {RESULTS}")
+    target = args.json or (RESULTS if args.write else None)
+    if target is not None:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+        print(f"figures written to {target}")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ parallel work costs when the cores are taken. ``--batches`` times the pool in th
 process for several batch sizes (:data:`odocov.runner.MAX_BATCH`).
 
 Run:  python benchmarks/bench_verify.py [--logs 1000] [--repeats 5] [--load 2] [--batches]
-                                         [--json benchmarks/results/verify.json]
+                                         [--write | --json PATH]
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ from typing import Any
 
 ROBOT = Path(__file__).resolve().parents[1] / "sample_logs" / "robot.toml"
 ODOCOV = [sys.executable, "-m", "odocov"]
+RESULTS = Path(__file__).parent / "results" / "verify.json"
 
 
 def _load() -> float:
@@ -132,6 +133,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--load", type=int, default=0, help="busy processes for a second pass")
     parser.add_argument("--batches", action="store_true", help="also sweep the batch size")
+    parser.add_argument("--write", action="store_true", help=f"write the figures to {RESULTS}")
     parser.add_argument("--json", type=Path, help="write the figures to this file")
     args = parser.parse_args()
 
@@ -164,9 +166,11 @@ def main() -> None:
         results["help"] = helped
         if args.batches:
             _batches(logs, args.repeats, results)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2) + "\n")
+    target = args.json or (RESULTS if args.write else None)
+    if target is not None:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(json.dumps(results, indent=2) + "\n")
+        print(f"figures written to {target}")
 
 
 if __name__ == "__main__":
