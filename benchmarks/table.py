@@ -27,9 +27,7 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 README = HERE.parent / "README.md"
-BEGIN = (
-    "<!-- performance table: made by benchmarks/table.py from benchmarks/results; do not edit -->"
-)
+BEGIN = "<!-- performance table: made by benchmarks/table.py from its results; do not edit -->"
 END = "<!-- end of the performance table -->"
 STORAGES = {"mcap": "ROS 2 `.mcap`", "sqlite3": "ROS 2 sqlite3", "ros1": "ROS 1 `.bag`"}
 
@@ -146,6 +144,16 @@ def _csv_rows(doc: Any) -> list[Row]:
             (f"`replay` of a {long['rows'] / 1e6:g} M-row CSV log ({long['file_mb']:.0f} MB)",
              "≤ 5 s, ≤ 1 GB", f"{_s(t['median'])} ({_range(t['min'], t['max'])}), {peak_text}",
              load_text, "bench_csv.py", m.get("runs", 3))
+        )  # fmt: skip
+    if long is not None and "odocov-read" in long:
+        m, base = long["odocov-read"], long["loadtxt"]
+        t, load = m["seconds"], m.get("load1")
+        rows.append(
+            (f"… reading it alone (`np.loadtxt`: {_s(base['seconds']['median'])},"
+             f" {_mb(base['peak_rss_mb'])})", "",
+             f"{_s(t['median'])} ({_range(t['min'], t['max'])}), {_mb(m['peak_rss_mb'])}",
+             _load_range(load["min"], load["max"]) if load else "", "bench_csv.py",
+             m.get("runs", 3))
         )  # fmt: skip
     short = doc.get("short_log")
     if short is not None:

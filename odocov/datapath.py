@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from odocov._arrays import unique_indices
 from odocov.errors import LogFormatError
 from odocov.log import SampleBlock, StepBlock, StepGrid, WheelData, WheelStream
 from odocov.params import RobotParams
@@ -106,7 +107,7 @@ class _Keeper:
             if placed.size:
                 self.check_step = int(block.marks[placed[0]])
                 checked = True
-        keep = np.unique(np.concatenate(picks)).astype(np.intp)
+        keep = unique_indices(np.concatenate(picks))
         keep = keep[keep > self.last]
         if keep.size:
             self._note(keep, block, t0)
@@ -224,7 +225,7 @@ def propagate_log(
         )
     track = None
     if track_every is not None:
-        track = np.unique(np.append(np.arange(0, n + 1, track_every), n)).astype(np.intp)
+        track = unique_indices(np.append(np.arange(0, n + 1, track_every), n))
     return Kept(
         steps=n,
         prop=prop,

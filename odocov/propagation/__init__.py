@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
+from odocov._arrays import unique_indices
 from odocov.params import RobotParams
 from odocov.propagation._blocks import Reckoning, outer_sum
 from odocov.propagation._reblock import Reblocker
@@ -296,9 +297,10 @@ def propagate(
         params, method=method, integration=integration, pose0=pose0, cov0=cov0,
         block_steps=block_steps,
     )  # fmt: skip
-    run.add(nr, nl, np.unique(index))
+    run.add(nr, nl, unique_indices(index))
     kept = run.finish()
-    result = kept.take(np.searchsorted(kept.index, index))
+    same = kept.index.shape == index.shape and bool(np.all(kept.index == index))
+    result = kept if same else kept.take(np.searchsorted(kept.index, index))
     for arr in (result.index, result.pose, result.cov, result.sensitivity, result.random_cov,
                 result.mean_shift, result.first_order_cov):  # fmt: skip
         if arr is not None:
