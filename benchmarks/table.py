@@ -53,7 +53,8 @@ def _range(low: float, high: float, unit: Callable[[float], str] = _s) -> str:
     return f"{unit(low)}–{unit(high)}"
 
 
-def _load_range(low: float, high: float) -> str:
+def _load_range(a: float, b: float) -> str:
+    low, high = min(a, b), max(a, b)
     return f"{low:.1f}" if f"{low:.1f}" == f"{high:.1f}" else f"{low:.1f}–{high:.1f}"
 
 
@@ -78,12 +79,12 @@ def _verify_rows(doc: Any) -> list[Row]:
         r = doc.get(key)
         if r is None:
             continue
-        median = _s(r["median_s"])
+        text = f"{_s(r['median_s'])} ({_range(r['min_s'], r['max_s'])})"
         if key in ratio_of:
-            median += f" ({doc[ratio_of[key]]:.2f}×)"
+            text += f"; {doc[ratio_of[key]]:.2f}× `--jobs 1`"
         target = targets.get(key, "≤ 0.5 s" if key == "one_log" else "")
         rows.append(
-            (label, target, f"{median} ({_range(r['min_s'], r['max_s'])})",
+            (label, target, text,
              _load_range(r["load_before"], r["load_after"]), "bench_verify.py", r["runs"])
         )  # fmt: skip
     return rows
@@ -194,8 +195,9 @@ def _propagation_rows(doc: Any) -> list[Row]:
     trig, exact = doc.get("cos_sin"), doc.get("batch_exact_arc_endpoint")
     if trig is not None and exact is not None:
         rows.append(
-            (f"… of which numpy's cos and sin of {steps / 1e6:g} M headings", "",
-             f"{_s(trig['median_s'])} ({100 * trig['median_s'] / exact['median_s']:.0f} %)",
+            (f"numpy's cos and sin of {steps / 1e6:g} M headings alone", "",
+             f"{_s(trig['median_s'])} ({_range(trig['min_s'], trig['max_s'])}): "
+             f"{100 * trig['median_s'] / exact['median_s']:.0f} % of the exact arc time",
              _load_range(trig["load1_before"], trig["load1_after"]), "bench_propagation.py",
              trig["runs"])
         )  # fmt: skip

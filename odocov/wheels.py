@@ -156,15 +156,18 @@ def count_blocks(
             yield SampleBlock(block.first, data.t_s, data.left, data.right, data.origin)
 
 
-@checked_wheel_travel  # raises on steps no wheel can make (odocov.plausibility)
 def encoder_counts(
-    wheels: WheelData, params: RobotParams, *, integration: Integration = Integration.ARC
+    wheels: WheelData | WheelStream,
+    params: RobotParams,
+    *,
+    integration: Integration = Integration.ARC,
 ) -> EncoderSamples:
     """Cumulative encoder counts of a log's wheel data, at the same times.
 
     Args:
         wheels: the log's wheel data (``Log.wheels``): counts, wheel angles [rad]
-            or an odometry track.
+            or an odometry track; a stream (a log read in blocks) is read whole first,
+            so the counts of every sample are held (:func:`count_blocks` does not).
         params: n0 (angles and odometry), the wheel radii and the wheelbase (odometry).
         integration: the scheme whose increments an odometry track is inverted
             through; counts and angles do not depend on it.
@@ -172,5 +175,16 @@ def encoder_counts(
     Returns:
         (N,) cumulative counts in :attr:`WheelUnit.COUNTS`. Counts are returned as
         given; counts from odometry start at 0.
+
+    Raises:
+        LogFormatError: a step no wheel can make (:mod:`odocov.plausibility`).
     """
+    held = wheels.materialize() if isinstance(wheels, WheelStream) else wheels
+    return _checked_counts(held, params, integration=integration)
+
+
+@checked_wheel_travel  # raises on steps no wheel can make (odocov.plausibility)
+def _checked_counts(
+    wheels: WheelData, params: RobotParams, *, integration: Integration
+) -> EncoderSamples:
     return counts_of(wheels, params, integration=integration)

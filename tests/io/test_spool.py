@@ -20,6 +20,7 @@ from odocov.io.csvdir import write_csv_log
 from odocov.log import EncoderSamples, Log, PositionKind, Positions, SampleOrigin, WheelStream
 from odocov.propagation import Method
 from odocov.replay import Replay, replay
+from odocov.wheels import encoder_counts
 from tests.io.bags import held, sample_log
 from tests.io.csvlogs import make_log
 from tests.vehicles import SEED_VEHICLE
@@ -182,3 +183,17 @@ def test_gather_holds_a_short_log_as_read() -> None:
     origin = SampleOrigin("encoders.csv", Positions(PositionKind.LINE, 2))
     data = EncoderSamples(np.arange(3.0), np.arange(3), np.arange(3), origin=origin)
     assert spool.gather(lambda: iter([data]), origin) is data
+
+
+def test_encoder_counts_of_a_stream_are_those_of_the_log_held_whole(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = write(sample_log(SAMPLES), tmp_path, "ros1")
+    whole = encoder_counts(held(read_log(path)), SEED_VEHICLE)
+    small_blocks(monkeypatch)
+    log = read_log(path)
+    assert isinstance(log.wheels, WheelStream)
+    counts = encoder_counts(log.wheels, SEED_VEHICLE)
+    np.testing.assert_array_equal(counts.t_s, whole.t_s)
+    np.testing.assert_array_equal(counts.left, whole.left)
+    np.testing.assert_array_equal(counts.right, whole.right)
