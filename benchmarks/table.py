@@ -1,11 +1,13 @@
-"""The README's performance table, made from the figures in ``benchmarks/results/``.
+r"""The README's performance table, made from the figures in ``benchmarks/results/``.
 
 Each row is one figure of a benchmark script (the median of its runs, the range of the
 runs, the 1-minute load average around them) beside its target (issue 14), read from
 the JSON files the scripts write with ``--write``:
 
     python benchmarks/bench_verify.py --load 2 --write
-    python benchmarks/bench_readers.py --messages 1000000 --raw --write
+    python benchmarks/bench_readers.py --messages 1000000 --no-baseline --raw --write
+    python benchmarks/bench_readers.py --messages 1000000 \
+        --json benchmarks/results/readers_baseline.json
     python benchmarks/bench_readers.py --messages 10000000 --no-baseline --write
     python benchmarks/bench_csv.py --write
     python benchmarks/bench_propagation.py --write
@@ -126,6 +128,32 @@ def _reader_rows(doc: Any, big: bool) -> list[Row]:
     return rows
 
 
+def _baseline_rows(doc: Any) -> list[Row]:
+    """The plain rosbags script against ``odocov replay``, taking turns with it."""
+    rows: list[Row] = []
+    for fmt, entry in doc["results"].items():
+        if "speedup" not in entry:
+            continue
+        up, base, load = entry["speedup"], entry["baseline"], entry["odocov"].get("load1")
+        t = base["seconds"]
+        text = (
+            f"{_s(t['median'])} ({_range(t['min'], t['max'])});"
+            f" {up['median']:.1f}× ({up['min']:.1f}–{up['max']:.1f}); peak"
+            f" {_mb(base['peak_rss_mb']['median'])} against"
+            f" {_mb(entry['odocov']['peak_rss_mb']['median'])}"
+        )
+        label = (
+            f"the rosbags script (AnyReader, deserialise each message) on the 1 M-message"
+            f" {STORAGES.get(fmt, fmt)}, in a series of its own: its time; `replay`'s"
+            " speed-up and peak RSS against it"
+        )
+        rows.append(
+            (label, "", text, _load_range(load["min"], load["max"]) if load else "",
+             "bench_readers.py", len(entry["runs"]["baseline"]))
+        )  # fmt: skip
+    return rows
+
+
 def _csv_rows(doc: Any) -> list[Row]:
     rows: list[Row] = []
     long = doc.get("long_log")
@@ -228,10 +256,15 @@ def table() -> str:
     verify = _load("verify.json")
     if verify is not None:
         rows += _verify_rows(verify)
-    for name, big in (("readers.json", False), ("readers_10000000.json", True)):
-        doc = _load(name)
-        if doc is not None:
-            rows += _reader_rows(doc, big)
+    readers = _load("readers.json")
+    if readers is not None:
+        rows += _reader_rows(readers, big=False)
+    baseline = _load("readers_baseline.json")
+    if baseline is not None:
+        rows += _baseline_rows(baseline)
+    big = _load("readers_10000000.json")
+    if big is not None:
+        rows += _reader_rows(big, big=True)
     csv = _load("csv.json")
     if csv is not None:
         rows += _csv_rows(csv)
