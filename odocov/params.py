@@ -168,6 +168,22 @@ class Effect(_ByValue):
         return np.asarray(np.outer(v, v) / 3.0, dtype=np.float64)
 
 
+class EffectName(enum.Enum):
+    """A source of parameter error a run may see (``--effects``), seed eq. 6 and 8.
+
+    A Monte Carlo run draws each named effect once and adds them up; the propagated
+    C_p is the sum of their covariances (:func:`effects_cov`).
+    """
+
+    NORMAL = "normal"  # N(0, C_p) of [uncertainty] (seed eq. 6)
+    THERMAL = "thermal"  # [thermal]: one uniform temperature change moves RR, RL, b together
+    LOAD = "load"  # [load]: one uniform load change moves the radii together
+
+
+#: The effects used unless told otherwise: the declared C_p alone.
+DEFAULT_EFFECTS = (EffectName.NORMAL,)
+
+
 @dataclass(frozen=True, eq=False)
 class RobotParams(_ByValue):
     """Kinematic parameters of a differential-drive vehicle and their uncertainty.
@@ -263,6 +279,23 @@ class RobotParams(_ByValue):
             changes["model"] = model
         return dataclasses.replace(self, **changes)
 
+    def with_cov_params(self, cov: npt.ArrayLike) -> RobotParams:
+        """A copy whose C_p is ``cov``: standard uncertainties from its diagonal, the
+        correlation from the rest (zero for a parameter without uncertainty).
+
+        Args:
+            cov: (3, 3) symmetric positive semi-definite covariance of [RR, RL, b] [m^2].
+        """
+        c = np.asarray(cov, dtype=np.float64).reshape(3, 3)
+        c = 0.5 * (c + c.T)
+        sigma = np.sqrt(np.maximum(np.diag(c), 0.0))
+        scale = np.outer(sigma, sigma)
+        known = scale > 0.0
+        correlation = np.where(known, c / np.where(known, scale, 1.0), 0.0)
+        correlation = np.clip(correlation, -1.0, 1.0)
+        np.fill_diagonal(correlation, 1.0)
+        return self.with_uncertainty(sigma=sigma, correlation=correlation)
+
 
 def _number_text(value: object) -> str:
     """A number for a message: ``0.791``, not ``np.float64(0.791)``."""
@@ -346,6 +379,68 @@ def _validate_correlation(r: FloatArray) -> None:
         raise ParamsError(
             f"{key} is not positive semi-definite (smallest eigenvalue {smallest:.3g})"
         )
+
+
+def effect_of(params: RobotParams, name: EffectName) -> Effect | None:
+    """The [thermal] or [load] effect of the params (None when the file has no such
+    section, and for NORMAL, which is not an Effect)."""
+    if name is EffectName.THERMAL:
+        return params.thermal
+    if name is EffectName.LOAD:
+        return params.load
+    return None
+
+
+def check_effects(params: RobotParams, effects: Iterable[EffectName], source: str) -> None:
+    """Refuse effects that the params file does not configure.
+
+    Raises:
+        ParamsError: naming ``source`` (the params file) and the missing section.
+    """
+    for name in effects:
+        if name is not EffectName.NORMAL and effect_of(params, name) is None:
+            raise ParamsError(
+                f"{source}: the {name.value} effect was asked for, but the params file has no"
+                f" [{name.value}] section (max_delta and the variation of each parameter at"
+                " +max_delta)"
+            )
+
+
+def effects_cov(
+    params: RobotParams, effects: Iterable[EffectName], source: str = "params"
+) -> FloatArray:
+    """C_p of a run that sees these effects: the sum of their covariances [m^2].
+
+    NORMAL contributes the declared C_p, THERMAL and LOAD their rank-one v v^T / 3 (a
+    uniform change moves the parameters together, :attr:`Effect.cov`); the effects are
+    independent of each other.
+
+    Raises:
+        ParamsError: an effect the params file has no section for.
+    """
+    chosen = set(effects)
+    check_effects(params, chosen, source)
+    cov = params.cov_params if EffectName.NORMAL in chosen else np.zeros((3, 3))
+    for name in (EffectName.THERMAL, EffectName.LOAD):
+        effect = effect_of(params, name)
+        if name in chosen and effect is not None:
+            cov = cov + effect.cov
+    return np.asarray(cov, dtype=np.float64)
+
+
+def with_effects(
+    params: RobotParams, effects: Iterable[EffectName], source: str = "params"
+) -> RobotParams:
+    """The params whose C_p is that of the effects (:func:`effects_cov`), for the
+    propagations; the declared params themselves for NORMAL alone.
+
+    Raises:
+        ParamsError: an effect the params file has no section for.
+    """
+    chosen = set(effects)
+    if chosen == {EffectName.NORMAL}:
+        return params
+    return params.with_cov_params(effects_cov(params, chosen, source))
 
 
 # --- reading the file ---------------------------------------------------------------------

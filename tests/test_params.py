@@ -16,14 +16,19 @@ from hypothesis import strategies as st
 
 from odocov.errors import OdocovError, ParamsError
 from odocov.params import (
+    DEFAULT_EFFECTS,
     MAX_RELATIVE_SIGMA,
     Effect,
+    EffectName,
     ModelForm,
     ModelUncertainty,
     RobotParams,
+    check_effects,
+    effects_cov,
     load_params,
     params_from_mapping,
     params_to_toml,
+    with_effects,
 )
 
 # Verbatim from the README's params-file section (comments included).
@@ -898,3 +903,52 @@ def test_fuzzed_params_give_params_or_one_line_of_error(
     assert np.all(p.sigma < MAX_RELATIVE_SIGMA * p.nominal)
     assert np.linalg.eigvalsh(p.cov_params)[0] >= -1e-12 * max(float(np.max(p.cov_params)), 1e-300)
     assert params_from_mapping(tomllib.loads(params_to_toml(p))) == p
+
+
+# --- the effects' covariance (--effects) --------------------------------------------------
+
+EFFECTS_PARAMS = RobotParams(
+    4000, 0.0898, 0.0898, 0.7543, 2e-4, 2e-4, 5e-4,
+    correlation=np.array([[1.0, 0.5, 0.0], [0.5, 1.0, 0.0], [0.0, 0.0, 1.0]]),
+    thermal=Effect(10.0, np.array([2e-5, 2e-5, 9e-5])),
+    load=Effect(10.0, np.array([-5e-5, -4e-5, 0.0])),
+)  # fmt: skip
+
+
+def test_with_cov_params_round_trips_any_covariance() -> None:
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        a = rng.normal(0.0, 1e-4, (3, 3))
+        cov = a @ a.T
+        np.testing.assert_allclose(
+            EFFECTS_PARAMS.with_cov_params(cov).cov_params, cov, rtol=1e-12, atol=1e-24
+        )
+    # a parameter without uncertainty: zero row and column, correlation 0 there
+    singular = np.diag([4e-8, 4e-8, 0.0])
+    p = EFFECTS_PARAMS.with_cov_params(singular)
+    np.testing.assert_array_equal(p.correlation, np.eye(3))
+    np.testing.assert_array_equal(p.cov_params, singular)
+
+
+def test_effects_cov_is_the_sum_of_the_effects() -> None:
+    p = EFFECTS_PARAMS
+    v_t, v_l = p.thermal.variation, p.load.variation  # type: ignore[union-attr]
+    np.testing.assert_allclose(effects_cov(p, [EffectName.THERMAL]), np.outer(v_t, v_t) / 3)
+    everything = effects_cov(p, list(EffectName))
+    np.testing.assert_allclose(
+        everything, p.cov_params + np.outer(v_t, v_t) / 3 + np.outer(v_l, v_l) / 3, rtol=1e-15
+    )
+    # a uniform change moves the radii together: correlated, even without a declared one
+    assert with_effects(p, [EffectName.LOAD]).correlation[0, 1] == pytest.approx(1.0)
+
+
+def test_normal_alone_is_the_declared_params() -> None:
+    assert with_effects(EFFECTS_PARAMS, DEFAULT_EFFECTS) is EFFECTS_PARAMS
+
+
+def test_an_effect_without_its_section_names_the_file() -> None:
+    bare = EFFECTS_PARAMS.with_uncertainty()
+    bare = dataclasses.replace(bare, load=None)
+    check_effects(bare, [EffectName.NORMAL, EffectName.THERMAL], "robot.toml")
+    with pytest.raises(ParamsError, match=r"^robot\.toml: the load effect was asked for.*\[load\]"):
+        with_effects(bare, [EffectName.LOAD], "robot.toml")
