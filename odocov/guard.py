@@ -26,7 +26,7 @@ from odocov.log import EncoderSamples, Log, StepSeries
 from odocov.params import RobotParams
 from odocov.propagation import Integration, Method, Propagation
 from odocov.replay import Replay, replay
-from odocov.verify import RunCheck
+from odocov.verify import RunCheck, propagation_of
 
 __all__ = [
     "NonFiniteError",
@@ -204,7 +204,7 @@ def check_run_finite(run: RunCheck, log: Log, params: RobotParams) -> None:
         and not np.any(np.isnan(fixes.d2_pose) & heading_known)
     ):
         return
-    raise _nonfinite_error(log, params, run.method, None, run.integration)
+    raise _nonfinite_error(log, params, propagation_of(run.method), None, run.integration)
 
 
 def check_replay_finite(

@@ -42,9 +42,11 @@ import numpy as np
 from odocov.errors import OdocovError
 from odocov.guard import check_log_values, check_run_finite, collected_warnings
 from odocov.io import MissingLog, ReadOptions, find_logs, import_reader, log_kind, read_log
-from odocov.params import RobotParams
+from odocov.montecarlo.endpoint import Sampling
+from odocov.params import DEFAULT_EFFECTS, EffectName, RobotParams
 from odocov.propagation import Integration, Method
 from odocov.verify import (
+    CheckMethod,
     LogFailure,
     RunCheck,
     VerifyResult,
@@ -345,12 +347,14 @@ class _Task:
     path: Path
     index: int
     params: RobotParams
-    method: Method
+    method: CheckMethod
     integration: Integration | None
     confidence: float
     options: ReadOptions
     track_points: int | None
     debug: bool
+    effects: tuple[EffectName, ...] = DEFAULT_EFFECTS
+    sampling: Sampling | None = None
 
 
 def _verify_one(task: _Task) -> RunCheck | LogFailure:
@@ -372,6 +376,8 @@ def _verify_one(task: _Task) -> RunCheck | LogFailure:
                 confidence=task.confidence,
                 track_points=task.track_points,
                 index=task.index,
+                effects=task.effects,
+                sampling=task.sampling,
             )
             check_run_finite(run, log, task.params)
     except (OdocovError, OSError) as err:
@@ -406,7 +412,7 @@ def verify_paths(
     paths: Sequence[Path],
     params: RobotParams,
     *,
-    method: Method = Method.EXACT,
+    method: CheckMethod = Method.EXACT,
     integration: Integration | None = None,
     confidence: float = 0.95,
     alpha: float = 0.05,
@@ -416,6 +422,8 @@ def verify_paths(
     jobs: int | None = None,
     on_progress: Progress | None = None,
     debug: bool = False,
+    effects: tuple[EffectName, ...] = DEFAULT_EFFECTS,
+    sampling: Sampling | None = None,
 ) -> VerifyResult:
     """Verify the logs that ``paths`` name, each against its reference fixes.
 
@@ -423,7 +431,7 @@ def verify_paths(
         paths: logs, or directories searched for logs (see :func:`odocov.io.find_logs`);
             a log named twice is verified once.
         params: declared parameters and uncertainty.
-        method: EXACT, PAPER or SIGMA.
+        method: EXACT, PAPER, SIGMA or MONTECARLO.
         integration: the scheme of each step; default: the method's.
         confidence: p of the ellipses, in (0, 1).
         alpha: significance of the set's binomial test and ANEES bounds.
@@ -436,6 +444,9 @@ def verify_paths(
         on_progress: called as ``on_progress(done, total)`` once the logs are found
             (done = 0) and after each log.
         debug: let the first error inside a log through instead of recording it.
+        effects: what the parameters' uncertainty is made of (``--effects``).
+        sampling: the runs of MONTECARLO; in worker processes each log's runs use one
+            thread (the processes use the cores).
 
     Returns:
         The runs and the failures (missing paths, directories without logs, logs
@@ -449,6 +460,11 @@ def verify_paths(
     if track_points is not None and track_points < 1:
         raise ValueError("track_points must be at least 1")
     found = find_logs(paths)
+    workers = (
+        jobs_for([f for f in found if not isinstance(f, MissingLog)]) if jobs is None else jobs
+    )
+    if sampling is not None and workers > 1:
+        sampling = dataclasses.replace(sampling, threads=1)
     tasks = [
         _Task(
             path=item,
@@ -460,6 +476,8 @@ def verify_paths(
             options=options or ReadOptions(),
             track_points=track_points,
             debug=debug,
+            effects=effects,
+            sampling=sampling,
         )
         for i, item in enumerate(found)
         if not isinstance(item, MissingLog)
@@ -472,7 +490,7 @@ def verify_paths(
     outcomes = run_in_processes(
         _verify_one,
         tasks,
-        jobs_for([t.path for t in tasks]) if jobs is None else jobs,
+        workers,
         on_progress,
         None if debug else _crashed,
     )

@@ -39,16 +39,22 @@ from odocov.angles import wrap_angle
 from odocov.ellipse import Ellipse, confidence_ellipse
 from odocov.errors import LogFormatError
 from odocov.log import Log
-from odocov.params import RobotParams
+from odocov.montecarlo.endpoint import Sampled, SampledFixes, Sampling, sampled_fix_tests
+from odocov.montecarlo.sampling import sample_runs
+from odocov.params import DEFAULT_EFFECTS, EffectName, RobotParams, with_effects
 from odocov.propagation import Integration, Method, default_integration
 from odocov.propagation.sigma import Linearisation
-from odocov.replay import Start, replay
+from odocov.replay import Replay, Start, replay
 from odocov.stats import binomial_sf, chi2_quantile, clopper_pearson
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+#: What a run is checked with: a propagation's ellipse, or Monte Carlo runs
+#: (``--method montecarlo``, :mod:`odocov.montecarlo.endpoint`).
+CheckMethod = Method | Sampled
 
 __all__ = [
+    "CheckMethod",
     "Consistency",
     "FixCheck",
     "FixSeries",
@@ -60,6 +66,7 @@ __all__ = [
     "check_probability",
     "check_run",
     "mahalanobis_squared",
+    "propagation_of",
     "set_statistics",
     "summarize",
 ]
@@ -88,6 +95,12 @@ def check_probability(name: str, value: float) -> None:
     """Refuse a probability (confidence, alpha) outside (0, 1) with a ValueError."""
     if not (math.isfinite(value) and 0.0 < value < 1.0):
         raise ValueError(f"{name} must lie strictly between 0 and 1, got {float(value)!r}")
+
+
+def propagation_of(method: CheckMethod) -> Method:
+    """The propagation a check uses: its own, or the exact method beside Monte Carlo (whose
+    ellipse, track and linearisation check a report still shows)."""
+    return method if isinstance(method, Method) else Method.EXACT
 
 
 def mahalanobis_squared(e: npt.ArrayLike, cov: npt.ArrayLike) -> FloatArray:
@@ -245,10 +258,12 @@ class RunCheck:
         track_cov: (T, 3, 3) their covariances.
         notes: remarks a report should carry (e.g. fixes that could not be compared).
         index: position of the log in the input (for ordering reports).
+        sampled: the Monte Carlo tests (``--method montecarlo``), else None; ``fixes``
+            then holds their d2 (the chi-square d2 of each p-value), mean and covariance.
     """
 
     source: str
-    method: Method
+    method: CheckMethod
     integration: Integration
     confidence: float
     start: Start
@@ -259,6 +274,7 @@ class RunCheck:
     track_cov: FloatArray
     notes: tuple[str, ...] = ()
     index: int = 0
+    sampled: SampledFixes | None = None
 
     @property
     def endpoint(self) -> FixCheck:
@@ -294,12 +310,14 @@ class LogFailure:
 def check_run(
     log: Log,
     params: RobotParams,
-    method: Method = Method.EXACT,
+    method: CheckMethod = Method.EXACT,
     *,
     integration: Integration | None = None,
     confidence: float = 0.95,
     track_points: int | None = None,
     index: int = 0,
+    effects: tuple[EffectName, ...] = DEFAULT_EFFECTS,
+    sampling: Sampling | None = None,
 ) -> RunCheck:
     """Test a run's propagated uncertainty against its reference fixes (seed sec. V, Figs. 11, 13).
 
@@ -309,13 +327,18 @@ def check_run(
     Args:
         log: the run, with at least two reference fixes inside the encoder log.
         params: declared parameters and uncertainty.
-        method: EXACT, PAPER or SIGMA (tested against its sigma-point mean).
+        method: EXACT, PAPER or SIGMA (tested against its sigma-point mean), or
+            MONTECARLO (:func:`sampled_series`; the exact method gives the track).
         integration: the scheme of each step; default
             :func:`odocov.propagation.default_integration` of the method.
         confidence: p of the tests, in (0, 1).
         track_points: keep an odometric track of about this many poses (for plots);
             None keeps none.
         index: position of the log in the input, carried into the result.
+        effects: what the parameters' uncertainty is made of: the propagations take the
+            effects' covariance as C_p (:func:`odocov.params.with_effects`), Monte Carlo
+            draws them.
+        sampling: the runs of MONTECARLO (default :class:`Sampling` ()).
 
     Raises:
         LogFormatError: the log has no fixes, the first fix lies outside the
@@ -350,10 +373,12 @@ def check_run(
         if track_points < 1:
             raise ValueError("track_points must be at least 1")
         track_every = max(1, math.ceil(len(log.wheels) / track_points))
-    scheme = default_integration(method) if integration is None else integration
+    propagated = propagation_of(method)
+    scheme = default_integration(propagated) if integration is None else integration
     result = replay(
-        log, params, method, integration=scheme, at_times=fix_t[compared],
-        track_every=track_every, check_time=float(fix_t[compared][-1]),
+        log, with_effects(params, effects), propagated, integration=scheme,
+        at_times=fix_t[compared], track_every=track_every,
+        check_time=float(fix_t[compared][-1]),
     )  # fmt: skip
 
     odo = np.array(result.at.pose)
@@ -378,6 +403,11 @@ def check_run(
         d2=readonly_copy(d2),
         d2_pose=readonly_copy(d2_pose),
     )
+    sampled = None
+    if method is Sampled.MONTECARLO:
+        series, sampled = sampled_series(
+            result, log, compared, params, effects, sampling or Sampling(), index
+        )
     if result.track is not None:
         track_t, track_pose, track_cov = result.track_t_s, result.track.pose, result.track.cov
     else:
@@ -395,7 +425,65 @@ def check_run(
         track_cov=readonly_copy(track_cov),
         notes=tuple(notes),
         index=index,
+        sampled=sampled,
     )
+
+
+def sampled_series(
+    result: Replay,
+    log: Log,
+    compared: npt.NDArray[np.intp],
+    params: RobotParams,
+    effects: tuple[EffectName, ...],
+    sampling: Sampling,
+    index: int,
+) -> tuple[FixSeries, SampledFixes]:
+    """The tests at a run's compared fixes from Monte Carlo runs (``--method montecarlo``).
+
+    Every run draws its parameters (with the effects), its start pose from the start
+    fix's covariance and the model noise of every step, and is re-integrated over the
+    replayed counts (:func:`odocov.montecarlo.sampling.sample_runs`); each fix is then
+    tested against the runs plus its own noise (:func:`odocov.montecarlo.endpoint.
+    sampled_fix_tests`). The series holds the runs' mean (as the odometry plus a mean
+    shift), their covariance as C_odo, and the chi-square d2 of each p-value, so that
+    the set statistics and every report read it as an ellipse test.
+
+    Args:
+        result: the run replayed with the exact method (its counts, start and fix steps).
+        log: the run's log (its fixes).
+        compared: (K,) indices of the compared fixes in ``log.fixes``.
+        params: the declared params.
+        effects: what the runs' parameters are drawn from.
+        sampling: the number of runs, the seed and the threads.
+        index: the log's place in the input (it chooses the log's random stream).
+    """
+    series = result.series
+    rng = sampling.generator(index)
+    runs = sample_runs(
+        series.n_right, series.n_left, params, rng=rng, samples=sampling.samples,
+        integration=result.integration, effects=effects, pose0=result.start.pose,
+        cov0=result.start.cov, model_noise=True, at=series.marks, threads=sampling.threads,
+    )  # fmt: skip
+    ref = log.fixes.pose[compared]
+    cov_fix = log.fixes.cov[compared]
+    tests = sampled_fix_tests(runs, series.marks, ref, cov_fix, rng)
+    odometry = np.array(runs.nominal)
+    odometry[:, 2] = wrap_angle(odometry[:, 2])
+    shift = tests.mean - runs.nominal
+    innovation = ref - (odometry + shift)
+    innovation[:, 2] = wrap_angle(innovation[:, 2])
+    fixes = FixSeries(
+        t_s=readonly_copy(log.fixes.t_s[compared]),
+        odometry=readonly_copy(odometry),
+        mean_shift=readonly_copy(shift),
+        reference=readonly_copy(ref),
+        cov_odo=readonly_copy(tests.cov),
+        cov_fix=readonly_copy(cov_fix),
+        innovation=readonly_copy(innovation),
+        d2=readonly_copy(tests.d2),
+        d2_pose=readonly_copy(tests.d2_pose),
+    )
+    return fixes, tests
 
 
 @dataclass(frozen=True)
@@ -540,7 +628,7 @@ class VerifyResult:
 
     runs: tuple[RunCheck, ...]
     failures: tuple[LogFailure, ...]
-    method: Method
+    method: CheckMethod
     integration: Integration
     confidence: float
     statistics: SetStatistics | None
@@ -560,7 +648,7 @@ def summarize(
     runs: Sequence[RunCheck],
     failures: Sequence[LogFailure] = (),
     *,
-    method: Method = Method.EXACT,
+    method: CheckMethod = Method.EXACT,
     integration: Integration | None = None,
     confidence: float = 0.95,
     alpha: float = 0.05,
@@ -577,7 +665,7 @@ def summarize(
         ValueError: a run was tested at another confidence, with another method or
             another integration scheme (default: the method's).
     """
-    scheme = default_integration(method) if integration is None else integration
+    scheme = default_integration(propagation_of(method)) if integration is None else integration
     for run in runs:
         same = run.method is method and run.integration is scheme
         if run.confidence != confidence or not same:

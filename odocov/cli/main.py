@@ -39,6 +39,10 @@ from odocov.errors import OdocovError
 #: that listing the commands does not import them.
 COMMANDS = {
     "info": ("odocov.cli.info", "Show the topics of LOG and which ones odocov would read."),
+    "montecarlo": (
+        "odocov.cli.montecarlo",
+        "Compare the propagated covariance of LOG with Monte Carlo runs of its counts.",
+    ),
     "replay": (
         "odocov.cli.replay",
         "Propagate LOG and report the endpoint pose and its uncertainty.",

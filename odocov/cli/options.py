@@ -22,6 +22,8 @@ import click
 
 from odocov.io.options import CountsMode, ReadOptions, TimeSource
 from odocov.log import DEFAULT_MAX_WHEEL_SPEED_MPS
+from odocov.montecarlo.endpoint import Sampled
+from odocov.params import DEFAULT_EFFECTS, EffectName
 from odocov.propagation import Integration, Method
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -166,6 +168,25 @@ method_option = enum_option(
 )
 
 
+def _to_check_method(_ctx: click.Context, _param: click.Parameter, value: str) -> Method | Sampled:
+    return Sampled(value) if value in {s.value for s in Sampled} else Method(value)
+
+
+#: verify's --method: a propagation method, or montecarlo (the test from sampled runs).
+check_method_option = click.option(
+    "--method",
+    "method",
+    type=click.Choice([m.value for m in Method] + [s.value for s in Sampled]),
+    default=Method.EXACT.value,
+    show_default=True,
+    callback=_to_check_method,
+    help="exact: first order with constant parameter errors; paper: the seed's eq. 4-5;"
+    " sigma: sigma points over the parameter errors; montecarlo: the test from --samples"
+    " sampled runs (parameters, start pose and model noise drawn) and its p-value, no"
+    " ellipse assumed.",
+)
+
+
 def _to_integration(
     _ctx: click.Context, _param: click.Parameter, value: str | None
 ) -> Integration | None:
@@ -182,6 +203,38 @@ integration_option = click.option(
     help="How a control cycle's wheel travel becomes a pose increment: arc (the chord of the"
     " arc the wheels roll on), midpoint (RK2) or euler (the seed's eq. 1)."
     "  [default: arc; euler for --method paper]",
+)
+
+
+def parse_effects(
+    _ctx: click.Context, _param: click.Parameter, value: str
+) -> tuple[EffectName, ...]:
+    """Callback: ``normal,thermal,load`` (any of them, in any order) into effects.
+
+    Raises:
+        FlagValueError: an empty list or a name that is not an effect.
+    """
+    names = [part.strip() for part in value.split(",")]
+    known = ", ".join(e.value for e in EffectName)
+    if not any(names):
+        raise FlagValueError(f"{value!r} names no effect (use some of {known})")
+    try:
+        return tuple(dict.fromkeys(EffectName(name) for name in names))
+    except ValueError:
+        bad = next(n for n in names if n not in {e.value for e in EffectName})
+        raise FlagValueError(f"{bad!r} is not an effect (use some of {known})") from None
+
+
+#: --effects normal,thermal,load: what the parameters' uncertainty is made of.
+effects_option = click.option(
+    "--effects",
+    metavar="EFFECTS",
+    default=",".join(e.value for e in DEFAULT_EFFECTS),
+    show_default=True,
+    callback=parse_effects,
+    help="Parameter errors a run sees, comma-separated: normal (the declared C_p), thermal"
+    " and load (the params file's [thermal] / [load]: one uniform change moving the"
+    " parameters together; the propagation takes their covariance as a correlated C_p).",
 )
 
 #: --confidence P: probability of the ellipses.

@@ -13,6 +13,7 @@ from odocov.cli.options import (
     debug_option,
     debugging,
     dir_option,
+    effects_option,
     force_option,
     integration_option,
     json_option,
@@ -24,12 +25,12 @@ from odocov.cli.options import (
 from odocov.errors import OdocovError
 from odocov.guard import check_log_values, check_replay_finite, collected_warnings
 from odocov.io import ReadOptions, read_log
-from odocov.params import load_params
+from odocov.params import EffectName, load_params, with_effects
 from odocov.propagation import Integration, Method
 from odocov.replay import replay as run_replay
 from odocov.report.document import replay_document
 from odocov.report.files import plan_outputs
-from odocov.report.text import linearisation_notes, method_notes, replay_summary
+from odocov.report.text import effects_notes, linearisation_notes, method_notes, replay_summary
 
 #: Files written into --out.
 OUT_FILES = ("track.csv", "track.png", "report.json")
@@ -40,6 +41,7 @@ OUT_FILES = ("track.csv", "track.png", "report.json")
 @params_option
 @method_option
 @integration_option
+@effects_option
 @json_option
 @dir_option(
     "--out",
@@ -67,6 +69,7 @@ def replay(
     params_path: Path,
     method: Method,
     integration: Integration | None,
+    effects: tuple[EffectName, ...],
     json_path: Path | None,
     out_dir: Path | None,
     every: int,
@@ -81,7 +84,7 @@ def replay(
     and covariance), else at --start, else at zero. With --json - the JSON is the only
     output on standard output.
     """
-    params = load_params(params_path)
+    params = with_effects(load_params(params_path), effects, str(params_path))
     plan = plan_outputs(
         inputs=[log, params_path],
         files=[json_path],
@@ -104,9 +107,10 @@ def replay(
         *data.notes,
         *warned,
         *method_notes(method, params),
+        *effects_notes(effects),
         *linearisation_notes(method, [result.linearisation()]),
     ]
-    doc = replay_document(result, params_path, notes)
+    doc = replay_document(result, params_path, notes, effects=effects)
     if not plan.to_stdout:
         click.echo(replay_summary(doc))
     if json_path is not None:

@@ -9,7 +9,9 @@ when the set passes and 1 when it fails.
 
 from __future__ import annotations
 
+import secrets
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -17,25 +19,34 @@ from odocov import __version__
 from odocov.cli.options import (
     IntRange,
     alpha_option,
+    check_method_option,
     confidence_option,
     debug_option,
     debugging,
     dir_option,
+    effects_option,
     file_option,
     force_option,
     integration_option,
     json_option,
     log_options,
-    method_option,
     params_option,
     progress_bar,
 )
 from odocov.io import MissingLog, ReadOptions, find_logs
-from odocov.params import load_params
+from odocov.montecarlo.endpoint import VERIFY_SAMPLES, Sampled, Sampling
+from odocov.params import EffectName, check_effects, load_params
 from odocov.propagation import Integration, Method
 from odocov.report.document import verify_document
 from odocov.report.files import plan_outputs
-from odocov.report.text import linearisation_notes, method_notes, printable, verify_summary
+from odocov.report.text import (
+    effects_notes,
+    linearisation_notes,
+    method_notes,
+    printable,
+    sampling_notes,
+    verify_summary,
+)
 from odocov.runner import verify_paths
 from odocov.verify import Verdict
 
@@ -48,8 +59,21 @@ OUT_FILES = ("report.html", "report.json", "path.png", "endpoints.png", "d2.png"
 @click.command()
 @click.argument("logs", nargs=-1, required=True, metavar="LOG...", type=click.Path(path_type=Path))
 @params_option
-@method_option
+@check_method_option
 @integration_option
+@effects_option
+@click.option(
+    "--samples",
+    type=IntRange(min=10),
+    default=VERIFY_SAMPLES,
+    show_default=True,
+    help="Runs per log of --method montecarlo.",
+)
+@click.option(
+    "--seed",
+    type=IntRange(min=0),
+    help="Seed of --method montecarlo (written into the report); default: a new one.",
+)
 @confidence_option
 @alpha_option
 @click.option("--strict", is_flag=True, help="Fail when any endpoint is outside its ellipse.")
@@ -83,8 +107,11 @@ def verify(
     /,
     logs: tuple[Path, ...],
     params_path: Path,
-    method: Method,
+    method: Method | Sampled,
     integration: Integration | None,
+    effects: tuple[EffectName, ...],
+    samples: int,
+    seed: int | None,
     confidence: float,
     alpha: float,
     strict: bool,
@@ -111,6 +138,7 @@ def verify(
     standard output.
     """
     params = load_params(params_path)
+    check_effects(params, effects, str(params_path))
     found = find_logs(logs)
     plan = plan_outputs(
         inputs=[params_path, *(f for f in found if not isinstance(f, MissingLog))],
@@ -119,6 +147,9 @@ def verify(
         force=force,
     )
 
+    sampling = None
+    if method is Sampled.MONTECARLO:
+        sampling = Sampling(samples=samples, seed=secrets.randbits(32) if seed is None else seed)
     with progress_bar("verifying") as on_progress:
         result = verify_paths(
             [f.path if isinstance(f, MissingLog) else f for f in found],
@@ -133,11 +164,15 @@ def verify(
             jobs=jobs,
             on_progress=on_progress,
             debug=debugging(),
+            effects=effects,
+            sampling=sampling,
         )
     for bad in result.failures:
         click.echo(printable(f"odocov: error: {bad.message}"), err=True)
     notes = [
         *method_notes(method, params),
+        *effects_notes(effects),
+        *([] if sampling is None else sampling_notes(sampling.samples, sampling.seed)),
         *linearisation_notes(method, [run.linearisation for run in result.runs]),
     ]
     if not plan.to_stdout:
@@ -148,9 +183,14 @@ def verify(
         "params": str(params_path),
         "odocov": __version__,
     }
-    doc = verify_document(
-        result, {"params": str(params_path), "notes": notes, "odocov_version": __version__}
-    )
+    extra: dict[str, Any] = {
+        "effects": [e.value for e in effects],
+        "params": str(params_path),
+        "notes": notes,
+    }
+    if sampling is not None:
+        extra.update(samples=sampling.samples, seed=sampling.seed)
+    doc = verify_document(result, {**extra, "odocov_version": __version__})
     if json_path is not None:
         plan.write_json(json_path, doc)
     if junit_path is not None:

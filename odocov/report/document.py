@@ -1,4 +1,4 @@
-"""The JSON documents of ``odocov replay`` and ``odocov verify``.
+"""The JSON documents of ``odocov replay``, ``odocov verify`` and ``odocov montecarlo``.
 
 replay's fixed keys are ``method``, ``steps`` and ``endpoint`` (``t``, ``pose``,
 ``cov``); verify's are ``confidence``, ``verdict``, ``inside_rate`` and ``logs``
@@ -23,18 +23,30 @@ import numpy as np
 
 from odocov import __version__
 from odocov.ellipse import Ellipse, confidence_ellipse
+from odocov.montecarlo import (
+    CovarianceComparison,
+    Envelope,
+    MonteCarloRun,
+    Normality,
+    Point,
+    SampledFixes,
+)
+from odocov.params import DEFAULT_EFFECTS, PARAMETER_KEYS, EffectName
 from odocov.propagation import Method
 from odocov.propagation.sigma import Linearisation
 from odocov.replay import Replay, Start
 from odocov.stats import chi2_quantile
-from odocov.verify import DOF_POSE, DOF_XY, FixCheck, RunCheck, VerifyResult
+from odocov.verify import DOF_POSE, DOF_XY, CheckMethod, FixCheck, RunCheck, VerifyResult
 
 __all__ = [
     "clean",
     "json_text",
     "linearisation_document",
+    "montecarlo_document",
+    "montecarlo_point_document",
     "replay_document",
     "run_document",
+    "sampled_document",
     "verify_document",
 ]
 
@@ -89,7 +101,11 @@ def linearisation_document(check: Linearisation) -> dict[str, Any]:
 
 
 def replay_document(
-    result: Replay, params_path: str | Path, notes: Sequence[str] = ()
+    result: Replay,
+    params_path: str | Path,
+    notes: Sequence[str] = (),
+    *,
+    effects: Sequence[EffectName] = DEFAULT_EFFECTS,
 ) -> dict[str, Any]:
     """The replay JSON: the fixed keys first, then start, sigma, ellipse and notes.
 
@@ -97,6 +113,7 @@ def replay_document(
         result: the replayed run.
         params_path: the params file it used (written as ``params``).
         notes: remarks on the run (the log's and the method's).
+        effects: what C_p was made of (``--effects``), written as ``effects``.
 
     Returns:
         A document of plain lists, numbers, strings, booleans and None; ``sigma``
@@ -115,6 +132,7 @@ def replay_document(
                 "steps": result.series.steps,
                 "endpoint": endpoint,
                 "integration": result.integration.value,
+                "effects": [e.value for e in effects],
                 "log": result.source,
                 "params": str(params_path),
                 "start": _start(result.start),
@@ -132,8 +150,12 @@ def replay_document(
     )
 
 
-def _endpoint(fix: FixCheck, method: Method) -> dict[str, Any]:
-    more = {"mean_shift": fix.mean_shift} if method is Method.SIGMA else {}
+def _endpoint(fix: FixCheck, method: CheckMethod) -> dict[str, Any]:
+    more = (
+        {"mean_shift": fix.mean_shift}
+        if method is not Method.EXACT and method is not Method.PAPER
+        else {}
+    )
     return {
         # the fixed keys (README: Outputs of verify)
         "odometry": fix.odometry,
@@ -173,6 +195,25 @@ def run_document(run: RunCheck) -> dict[str, Any]:
         },
         "linearisation": linearisation_document(run.linearisation),
         "notes": list(run.notes),
+        **({} if run.sampled is None else {"montecarlo": sampled_document(run.sampled)}),
+    }
+
+
+def sampled_document(tests: SampledFixes) -> dict[str, Any]:
+    """The ``montecarlo`` block of a run checked with ``--method montecarlo``, per fix.
+
+    ``p_value`` is the share of runs at least as far from their mean as the fix (x-y;
+    ``p_value_pose`` the full pose); the run's ``d2`` are the chi-square d2 of these;
+    ``d2_sample`` the fix's squared Mahalanobis distance from the runs' mean and
+    covariance (plus the fix's own), for comparison.
+    """
+    return {
+        "samples": tests.samples,
+        "tested": tests.tested,
+        "p_value": tests.p_value,
+        "p_value_pose": tests.p_value_pose,
+        "d2_sample": tests.d2_sample,
+        "d2_sample_pose": tests.d2_sample_pose,
     }
 
 
@@ -229,4 +270,132 @@ def verify_document(result: VerifyResult, extra: Mapping[str, Any] | None = None
         )
     if extra:
         doc.update({k: v for k, v in extra.items() if k not in doc})
+    return dict(clean(doc))
+
+
+# --- odocov montecarlo ----------------------------------------------------------------
+
+
+def _normality(test: Normality) -> dict[str, Any]:
+    return {
+        "dof": test.dof,
+        "bins": test.bins,
+        "samples": test.samples,
+        "statistic": test.statistic,
+        "p_value": test.p_value,
+        "normal": test.normal,
+    }
+
+
+def _comparison(c: CovarianceComparison) -> dict[str, Any]:
+    return {
+        "norm2_xy": c.norm2_xy,
+        "norm2": c.norm2,
+        "frobenius_xy": c.frobenius_xy,
+        "frobenius": c.frobenius,
+        "axis_angle": c.axis_angle_rad,
+        "eigenvalue_ratio": c.eigenvalue_ratio,
+        "sigma_ratio": c.sigma_ratio,
+        "max_z": c.max_z,
+        "z_limit": c.z_limit,
+        "within_sampling_error": c.within_sampling_error,
+    }
+
+
+def montecarlo_point_document(point: Point) -> dict[str, Any]:
+    """One point of a Monte Carlo comparison: ``mc``, ``propagated`` and ``comparison``.
+
+    ``mc`` holds the runs' ``mean`` and ``cov`` (the fixed keys), the nominal pose, the
+    standard errors of ``cov`` and the normality tests; ``propagated`` each method's
+    ``mean`` and ``cov``; ``comparison`` each method's measures against ``mc.cov``.
+    """
+    names = ("x", "y", "theta")
+    return {
+        "t": point.t_s,
+        "step": point.step,
+        "travelled": point.travelled_m,
+        "mc": {
+            "mean": point.mean,
+            "cov": 0.5 * (point.cov + point.cov.T),
+            "nominal": point.nominal,
+            "mean_shift": point.mean - point.nominal,
+            "standard_errors": point.standard_errors,
+            "spread": point.spread_m,
+            "no_spread": point.no_spread,
+            "normality": {
+                "xy": _normality(point.normality_xy),
+                "pose": _normality(point.normality),
+                **{n: _normality(t) for n, t in zip(names, point.marginal, strict=True)},
+            },
+        },
+        "propagated": {
+            m.value: {"mean": mean, "cov": 0.5 * (cov + cov.T)}
+            for m, (mean, cov) in point.propagated.items()
+        },
+        "comparison": {m.value: _comparison(c) for m, c in point.comparison.items()},
+    }
+
+
+def _envelope(envelope: Envelope) -> dict[str, Any]:
+    """Per method and parameter, sqrt(d2)/k at +k and -k: min, median, max (1 on the
+    envelope of the k sigma ellipses), and the largest off-axis share."""
+    methods: dict[str, Any] = {}
+    for method in envelope.ratio:
+        summary = envelope.summary(method)
+        off = envelope.off_axis[method]
+        per: dict[str, Any] = {}
+        for j, key in enumerate(PARAMETER_KEYS):
+            per[key] = {
+                sign: {
+                    "min": summary[j, s, 0],
+                    "median": summary[j, s, 1],
+                    "max": summary[j, s, 2],
+                    "off_axis_max": float(np.nanmax(off[j, s]))
+                    if np.any(np.isfinite(off[j, s]))
+                    else None,
+                }
+                for s, sign in enumerate(("plus", "minus"))
+            }
+        methods[method.value] = per
+    return {"k": envelope.k, "points": int(envelope.index.shape[0]), "methods": methods}
+
+
+def montecarlo_document(
+    run: MonteCarloRun, extra: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """The montecarlo JSON: the fixed keys first (``samples``, ``mc``, ``propagated``),
+    then ``comparison``, the settings, the other points, the envelope and ``extra``.
+
+    Args:
+        run: the Monte Carlo verification.
+        extra: more top-level keys (e.g. ``seed``, ``params``, ``notes``).
+
+    Returns:
+        A document of plain lists, numbers, strings, booleans and None (SI units).
+    """
+    end = montecarlo_point_document(run.endpoint)
+    doc: dict[str, Any] = {
+        "samples": run.samples,
+        "mc": end["mc"],
+        "propagated": end["propagated"],
+        "comparison": end["comparison"],
+        "t": end["t"],
+        "travelled": end["travelled"],
+        "method": run.method.value,
+        "integration": run.integration.value,
+        "effects": [e.value for e in run.effects],
+        "model_noise": run.model_noise,
+        "log": run.source,
+        "steps": run.steps,
+        "start": _start(run.start),
+        "parameter_cov": run.params.cov_params,
+        "at": [montecarlo_point_document(p) for p in run.points[1:]],
+    }
+    if run.declared is not None:
+        doc["declared"] = {"cov": run.declared.cov[0]}
+    if run.envelope is not None:
+        doc["envelope"] = _envelope(run.envelope)
+    if extra:
+        doc.update({k: v for k, v in extra.items() if k not in doc})
+    doc.setdefault("odocov_version", __version__)
     return dict(clean(doc))

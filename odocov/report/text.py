@@ -16,27 +16,31 @@ import numpy as np
 import numpy.typing as npt
 
 from odocov.ellipse import chi2_quantile
-from odocov.params import RobotParams
+from odocov.params import DEFAULT_EFFECTS, EffectName, RobotParams
 from odocov.propagation import Method
 from odocov.propagation.sigma import HEADING_SIGMA_LIMIT_RAD, Linearisation
 from odocov.stats import binomial_sf
-from odocov.verify import DOF_XY, RunCheck, SetStatistics, Verdict, VerifyResult
+from odocov.verify import DOF_XY, CheckMethod, RunCheck, SetStatistics, Verdict, VerifyResult
 
 __all__ = [
     "LIST_RUNS",
     "RunState",
+    "effects_notes",
     "endpoint_message",
     "fixes_inside",
     "format_d2",
     "info_summary",
     "linearisation_notes",
     "method_notes",
+    "montecarlo_notes",
+    "montecarlo_summary",
     "percent",
     "pose_line",
     "printable",
     "replay_summary",
     "run_counts_as_failure",
     "run_state",
+    "sampling_notes",
     "statistics_lines",
     "verify_summary",
 ]
@@ -156,7 +160,7 @@ def pose_line(result: VerifyResult) -> str:
     )
 
 
-def method_notes(method: Method, params: RobotParams) -> list[str]:
+def method_notes(method: CheckMethod, params: RobotParams) -> list[str]:
     """Remarks a report carries about what the method makes of the params."""
     if method is Method.PAPER and params.has_correlation:
         return [
@@ -176,7 +180,7 @@ def _span(shares: Sequence[float]) -> str:
     return percent(low) if len(shares) == 1 else f"{percent(low)} to {percent(high)}"
 
 
-def linearisation_notes(method: Method, checks: Sequence[Linearisation]) -> list[str]:
+def linearisation_notes(method: CheckMethod, checks: Sequence[Linearisation]) -> list[str]:
     """What a report says when first order and sigma points disagree, or the heading is
     too uncertain for any ellipse (:func:`odocov.propagation.sigma.check_linearisation`).
 
@@ -202,6 +206,8 @@ def linearisation_notes(method: Method, checks: Sequence[Linearisation]) -> list
                 "the sigma points carry the second-order effect of the parameter errors that"
                 " first order drops: trust them rather than --method exact"
             )
+        elif not isinstance(method, Method):
+            advice = "the Monte Carlo test assumes no ellipse and is not affected"
         else:
             advice = (
                 "the parameter errors act non-linearly here, so the first-order ellipse is"
@@ -429,3 +435,203 @@ def info_summary(doc: Mapping[str, Any]) -> str:
             :func:`odocov.io.bag.summary.inspect_log` for a ROS log.
     """
     return printable(_csv_info(doc) if doc["storage"] == "csv" else _bag_info(doc))
+
+
+# --- odocov montecarlo ----------------------------------------------------------------
+
+#: The comparison lines of :func:`montecarlo_summary`: label, comparison key, format.
+_MC_ROWS = (
+    ("2-norm x-y (seed eq. 7)", "norm2_xy", "signed"),
+    ("2-norm 3x3", "norm2", "signed"),
+    ("Frobenius x-y", "frobenius_xy", "percent"),
+    ("Frobenius 3x3", "frobenius", "percent"),
+)
+
+
+def _signed_percent(value: float | None) -> str:
+    return "-" if value is None else f"{100.0 * value:+.2f} %"
+
+
+def _plain_percent(value: float | None) -> str:
+    return "-" if value is None else f"{100.0 * value:.2f} %"
+
+
+def _p_text(p: float | None) -> str:
+    """A p-value for people: 0.19, 3.2e-05, < 1e-15."""
+    if p is None:
+        return "-"
+    if p < 1e-15:
+        return "< 1e-15"
+    return f"{p:.2g}" if p < 0.01 else f"{p:.2f}"
+
+
+def _normality_line(tests: Mapping[str, Any]) -> list[str]:
+    def one(name: str, t: Mapping[str, Any], what: str) -> str:
+        verdict = "normal" if t["normal"] else "NOT normal"
+        return f"{name} p = {_p_text(t['p_value'])} ({what}): {verdict}"
+
+    xy, pose = tests["xy"], tests["pose"]
+    marginals = ", ".join(
+        f"{n} {_p_text(tests[n]['p_value'])}" + ("" if tests[n]["normal"] else " (NOT normal)")
+        for n in ("x", "y", "theta")
+    )
+    return [
+        one("x-y", xy, f"d2 against chi2 with {xy['dof']} dof, {xy['bins']} classes")
+        + "; "
+        + one("pose", pose, f"{pose['dof']} dof"),
+        f"one at a time: {marginals}",
+    ]
+
+
+def montecarlo_point_lines(point: Mapping[str, Any], methods: Sequence[str]) -> list[str]:
+    """The comparison at one point: the runs' mean and sigma, then one column per method."""
+    mc = point["mc"]
+    x, y, th = mc["mean"]
+    cov = np.asarray(mc["cov"], dtype=float)
+    sx, sy, sth = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    dx, dy, dth = mc["mean_shift"]
+    width = 26
+    lines = [
+        f"MC mean      x = {x:.4f} m   y = {y:.4f} m   theta = {math.degrees(th):.3f} deg"
+        f"   (minus nominal: {1e3 * dx:.3g} mm, {1e3 * dy:.3g} mm, {math.degrees(dth):.3g} deg)",
+        f"MC sigma     x = {1e3 * sx:.3f} mm   y = {1e3 * sy:.3f} mm"
+        f"   theta = {math.degrees(sth):.4f} deg",
+    ]
+    if mc["no_spread"]:
+        return lines + _no_spread_lines(point, methods)
+    lines.append(f"{'propagated against MC':<{width}}" + "".join(f"{m:>14}" for m in methods))
+    comparison = point["comparison"]
+    for label, key, style in _MC_ROWS:
+        show = _signed_percent if style == "signed" else _plain_percent
+        lines.append(
+            f"  {label:<{width - 2}}" + "".join(f"{show(comparison[m][key]):>14}" for m in methods)
+        )
+
+    def angle(m: str) -> str:
+        value = comparison[m]["axis_angle"]
+        return "-" if value is None else f"{math.degrees(value):+.3f} deg"
+
+    def ratios(m: str, key: str) -> str:
+        values = comparison[m][key]
+        return "/".join("-" if v is None else f"{v:.3f}" for v in values)
+
+    def z(m: str) -> str:
+        c = comparison[m]
+        value = "-" if c["max_z"] is None else f"{c['max_z']:.3g}"
+        return f"{value} {'ok' if c['within_sampling_error'] else 'NO'}"
+
+    limit = next(iter(comparison.values()))["z_limit"]
+    lines += [
+        f"  {'major axis x-y':<{width - 2}}" + "".join(f"{angle(m):>14}" for m in methods),
+        f"  {'eigenvalues x-y, ratio':<{width - 2}}"
+        + "".join(f"{ratios(m, 'eigenvalue_ratio'):>14}" for m in methods),
+        f"  {'sigma x/y/theta, ratio':<{width - 2}}"
+        + "".join(f"{ratios(m, 'sigma_ratio'):>21}" for m in methods),
+        f"  {f'max |z| (limit {limit:.2f})':<{width - 2}}"
+        + "".join(f"{z(m):>14}" for m in methods),
+    ]
+    norm = _normality_line(mc["normality"])
+    lines += [f"normality    {norm[0]}", f"             {norm[1]}"]
+    return lines
+
+
+def _no_spread_lines(point: Mapping[str, Any], methods: Sequence[str]) -> list[str]:
+    """A point where every run ends at one pose: the propagated sigmas instead of ratios."""
+
+    def sigmas(cov: Any) -> str:
+        c = np.asarray(cov, dtype=float)
+        sx, sy, sth = np.sqrt(np.maximum(np.diag(c), 0.0))
+        return f"x {sx:.3g} m, y {sy:.3g} m, theta {sth:.3g} rad"
+
+    lines = [
+        f"no spread    every run ends at one pose (x-y spread {point['mc']['spread']:.3g} m,"
+        f" below 1e-9 of the {point['travelled']:.3g} m travelled): relative measures mean"
+        " nothing here; the propagated sigmas:"
+    ]
+    lines += [f"  {m:<11}{sigmas(point['propagated'][m]['cov'])}" for m in methods]
+    return lines
+
+
+def _envelope_lines(envelope: Mapping[str, Any]) -> list[str]:
+    k = envelope["k"]
+    lines = [
+        f"envelope     path with one parameter at +-{k:g} sigma against the {k:g} sigma ellipses"
+        " of the nominal path (sqrt(d2)/k, 1 on the envelope; median, min-max over"
+        f" {envelope['points']} points)"
+    ]
+    names = {"right_wheel_radius": "RR", "left_wheel_radius": "RL", "wheelbase": "b"}
+    for method, per in envelope["methods"].items():
+        cells = []
+        for key, short in names.items():
+            for sign, mark in (("plus", "+"), ("minus", "-")):
+                v = per[key][sign]
+                if v["median"] is None:
+                    cells.append(f"{short}{mark} -")
+                else:
+                    cells.append(f"{short}{mark} {v['median']:.3f} ({v['min']:.3f}-{v['max']:.3f})")
+        lines.append(f"  {method:<8} " + "  ".join(cells))
+    return lines
+
+
+def montecarlo_summary(doc: Mapping[str, Any]) -> str:
+    """The summary ``odocov montecarlo`` prints, read from its JSON document
+    (:func:`odocov.report.document.montecarlo_document`)."""
+    methods = list(doc["comparison"])
+    seed = f" (seed {doc['seed']})" if "seed" in doc else ""
+    drawn = "parameters, start pose and model noise" if doc["model_noise"] else "parameters"
+    lines = [
+        f"log          {doc['log']}",
+        f"monte carlo  {doc['samples']} runs{seed}, {drawn} drawn ({', '.join(doc['effects'])}),"
+        f" {doc['integration']} integration like every propagation below, {doc['steps']} steps,"
+        f" start from {doc['start']['source']}",
+        f"endpoint     t = {doc['t']:.3f} s",
+    ]
+    lines += montecarlo_point_lines(doc, methods)
+    for point in doc["at"]:
+        lines.append(f"at           t = {point['t']:.3f} s")
+        lines += montecarlo_point_lines(point, methods)
+    if "envelope" in doc:
+        lines += _envelope_lines(doc["envelope"])
+    lines += [f"note         {n}" for n in doc.get("notes", [])]
+    return printable("\n".join(lines))
+
+
+def montecarlo_notes(
+    effects: Sequence[str], model_noise: bool, declared: bool = False
+) -> list[str]:
+    """What a Monte Carlo report says about what it compares."""
+    notes = []
+    if not model_noise:
+        notes.append(
+            "the runs draw the parameters only, as the seed's Monte Carlo: the model"
+            " uncertainty (C_xi) and the start covariance are left out of the runs and of the"
+            " propagations (--model-noise draws them)"
+        )
+    if declared:
+        notes.append(
+            f"effects {', '.join(effects)}: the propagations take the effects' covariance as a"
+            " correlated C_p (the paper method only its standard uncertainties); the declared"
+            " C_p alone is under 'declared' in the JSON (the seed's propagation-only ellipse)"
+        )
+    return notes
+
+
+def effects_notes(effects: Sequence[EffectName]) -> list[str]:
+    """What a replay or verify report says about ``--effects`` beyond the declared C_p."""
+    if tuple(effects) == DEFAULT_EFFECTS:
+        return []
+    return [
+        f"effects {', '.join(e.value for e in effects)}: C_p is the sum of their covariances"
+        " (a uniform thermal or load change moves the parameters together: rank one,"
+        " variation^2 / 3), correlated; the paper method uses its standard uncertainties only"
+    ]
+
+
+def sampling_notes(samples: int, seed: int) -> list[str]:
+    """What a ``verify --method montecarlo`` report says about its d2."""
+    return [
+        f"montecarlo: {samples} runs per log (seed {seed}) draw the parameters, the start pose"
+        " and the model noise; each fix is tested by the share p of runs farther from their"
+        " mean than the fix (no ellipse assumed), and d2 is the chi-square d2 of that p"
+        " (-2 ln p for x-y): inside at 95 % means p >= 0.05"
+    ]
