@@ -92,7 +92,7 @@ MAX_DEGREE = 16
 #: Steps summed into a block's moments at a time (bounds the (terms x steps) array).
 MOMENT_STEPS = 2048
 #: Steps of one block of the direct re-integration (bounds its (runs x steps) arrays).
-DIRECT_STEPS = 512
+DIRECT_STEPS = 64
 
 
 def _tail(radius: float, degree: int) -> float:
