@@ -251,23 +251,33 @@ def track_png(run: MonteCarloRun, *, ellipses: int = 8, dpi: int = 120) -> bytes
     xy = track.pose[:, :2]
     t_rel = track.t_s - track.t_s[0]
     legs = _legs(xy)
+    # a run of two legs: a row per case, a column per leg; a run of one leg: the two
+    # cases side by side (a path as tall as it is wide would leave a wide panel empty)
+    rows = 2 if len(legs) > 1 else 1
     fig = _figure(
-        12.0, 11.0, left=0.07, right=0.98, bottom=0.11, top=0.93, hspace=0.45, wspace=0.15
+        12.0,
+        11.0 if rows == 2 else 8.5,
+        left=0.07,
+        right=0.98,
+        bottom=0.14 if rows == 2 else 0.17,
+        top=0.93 if rows == 2 else 0.9,
+        hspace=0.45,
+        wspace=0.15,
     )
-    grid = fig.add_gridspec(3, len(legs), height_ratios=(1.0, 1.0, 1.2))
+    grid = fig.add_gridspec(rows + 1, 2, height_ratios=(1.0,) * rows + (1.2,))
     reach = max(
         float(np.max(np.hypot(*_ellipse_points(c[:2, :2], CONFIDENCE).T)))
         for c in np.concatenate((track.cov_model, track.cov_parameters))
     )
     extent = max(float(np.ptp(xy[:, 0])), float(np.ptp(xy[:, 1])), 1e-3)
-    factor = _nice_factor(0.06 * extent / reach) if reach > 0 else 1.0
+    factor = _nice_factor(0.1 * extent / reach) if reach > 0 else 1.0
     cases = (
         (track.cov_parameters, "tab:blue", "without model uncertainty (C_ξ = 0, C_0 = 0)"),
         (track.cov_model, "tab:red", "with the declared model uncertainty C_ξ and C_0"),
     )
-    for row, (covs, colour, title) in enumerate(cases):
+    for case, (covs, colour, title) in enumerate(cases):
         for col, (first, last, leg) in enumerate(legs):
-            ax = fig.add_subplot(grid[row, col])
+            ax = fig.add_subplot(grid[case, col] if rows == 2 else grid[0, case])
             part = xy[first : last + 1]
             ax.plot(part[:, 0], part[:, 1], color="0.35", lw=1.0, label="odometry", zorder=1)
             pick = np.unique(np.round(np.linspace(first + 1, last, ellipses)).astype(int))
@@ -283,15 +293,19 @@ def track_png(run: MonteCarloRun, *, ellipses: int = 8, dpi: int = 120) -> bytes
             )
             ax.plot(*xy[first], "ko", ms=5, mfc="none", zorder=4, label=f"t = {t_rel[first]:.1f} s")
             ax.plot(*xy[last], "ks", ms=5, mfc="none", zorder=4, label=f"t = {t_rel[last]:.1f} s")
-            ax.set_aspect("equal", adjustable="datalim")
-            ax.autoscale_view()
             ax.margins(0.08)
+            # one leg: the panel takes the path's shape; two legs (a straight out and
+            # back): the panel keeps its height, the y range grows
+            ax.set_aspect("equal", adjustable="box" if rows == 1 else "datalim")
+            ax.autoscale_view()
             ax.set_xlabel("x [m]")
             ax.set_ylabel("y [m]")
             ax.grid(True, lw=0.4, alpha=0.6)
             ax.set_title(f"{title}: {leg}", fontsize="medium")
-            ax.legend(loc="best", fontsize="small", framealpha=0.85)
-    ax = fig.add_subplot(grid[2, :])
+            # out and back, the largest ellipses are at the turning point, the far end of
+            # both legs: the legend goes to the start's corner ("best" ignores ellipses)
+            ax.legend(loc="upper left" if rows == 2 else "best", fontsize="small", framealpha=0.85)
+    ax = fig.add_subplot(grid[rows, :])
     for covs, colour, name in (
         (track.cov_parameters, "tab:blue", "C_ξ = 0"),
         (track.cov_model, "tab:red", "with C_ξ, C_0"),
