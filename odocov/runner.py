@@ -45,6 +45,7 @@ from odocov.io import MissingLog, ReadOptions, find_logs, import_reader, log_kin
 from odocov.montecarlo.endpoint import Sampling
 from odocov.params import DEFAULT_EFFECTS, EffectName, RobotParams
 from odocov.propagation import Integration, Method
+from odocov.replay import StartSpec
 from odocov.verify import (
     CheckMethod,
     LogFailure,
@@ -355,6 +356,7 @@ class _Task:
     debug: bool
     effects: tuple[EffectName, ...] = DEFAULT_EFFECTS
     sampling: Sampling | None = None
+    start: StartSpec | None = None
 
 
 def _verify_one(task: _Task) -> RunCheck | LogFailure:
@@ -378,6 +380,7 @@ def _verify_one(task: _Task) -> RunCheck | LogFailure:
                 index=task.index,
                 effects=task.effects,
                 sampling=task.sampling,
+                start=task.start,
             )
             check_run_finite(run, log, task.params)
     except (OdocovError, OSError) as err:
@@ -424,8 +427,12 @@ def verify_paths(
     debug: bool = False,
     effects: tuple[EffectName, ...] = DEFAULT_EFFECTS,
     sampling: Sampling | None = None,
+    start: StartSpec | None = None,
 ) -> VerifyResult:
     """Verify the logs that ``paths`` name, each against its reference fixes.
+
+    Logs that repeat the counts and fixes of an earlier one are reported as copies and
+    counted once (:func:`odocov.verify.summarize`).
 
     Args:
         paths: logs, or directories searched for logs (see :func:`odocov.io.find_logs`);
@@ -447,6 +454,7 @@ def verify_paths(
         effects: what the parameters' uncertainty is made of (``--effects``).
         sampling: the runs of MONTECARLO; in worker processes each log's runs use one
             thread (the processes use the cores).
+        start: how each run starts (e.g. the heading of a first fix without one).
 
     Returns:
         The runs and the failures (missing paths, directories without logs, logs
@@ -478,6 +486,7 @@ def verify_paths(
             debug=debug,
             effects=effects,
             sampling=sampling,
+            start=start,
         )
         for i, item in enumerate(found)
         if not isinstance(item, MissingLog)

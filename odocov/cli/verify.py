@@ -26,17 +26,20 @@ from odocov.cli.options import (
     dir_option,
     effects_option,
     file_option,
+    flag_notes,
     force_option,
     integration_option,
     json_option,
     log_options,
     params_option,
     progress_bar,
+    start_options,
 )
 from odocov.io import MissingLog, ReadOptions, find_logs
 from odocov.montecarlo.endpoint import VERIFY_SAMPLES, Sampled, Sampling
 from odocov.params import EffectName, check_effects, load_params
 from odocov.propagation import Integration, Method
+from odocov.replay import StartSpec
 from odocov.report.document import verify_document
 from odocov.report.files import plan_outputs
 from odocov.report.text import (
@@ -98,6 +101,7 @@ OUT_FILES = ("report.html", "report.json", "path.png", "endpoints.png", "d2.png"
     help="Verify logs in this many processes (default: every core for 32 logs or 32 MB of logs"
     " and more, else one).",
 )
+@start_options(given=False)
 @log_options
 @force_option
 @debug_option
@@ -120,22 +124,26 @@ def verify(
     markdown_path: Path | None,
     out_dir: Path | None,
     jobs: int | None,
+    start: StartSpec,
     read_options: ReadOptions,
     force: bool,
 ) -> None:
     """Check the propagated uncertainty of LOG... against their reference fixes.
 
-    Each run starts at its first reference fix; at every later fix the odometric
-    pose and covariance are compared with the fix (d2 of the x-y innovation against
-    C_odo + C_fix). A run passes when its endpoint is inside the --confidence
-    ellipse. A set of runs passes unless a one-sided binomial test finds more than
-    1 - p of them outside (at --alpha); ANEES is reported against its chi-square
-    bounds (overconfident or conservative). LOG is a log or a directory searched
-    for logs.
+    Each run starts at its first reference fix (--start-heading gives a heading the
+    fix does not know); at every later fix the odometric pose and covariance are
+    compared with the fix (d2 of the x-y innovation against C_odo + C_fix; the
+    full pose where the fix knows its heading). A run passes when its endpoint is
+    inside the --confidence ellipse. A set of runs passes unless a one-sided
+    binomial test finds more than 1 - p of them outside (at --alpha); ANEES is
+    reported against its chi-square bounds (overconfident or conservative). A log
+    that repeats the counts and fixes of another is counted once. LOG is a log or a
+    directory searched for logs.
 
-    Exit codes: 0 pass, 1 fail, 2 bad usage or a log that could not be read,
-    130 interrupted, 143 terminated. With --json - the JSON is the only output on
-    standard output.
+    Exit codes: 0 pass, 1 fail, 2 bad usage or a log that could not be verified
+    (the verdict is then over the verified logs, or "no verdict" when there are
+    none), 130 interrupted, 143 terminated. With --json - the JSON is the only
+    output on standard output.
     """
     params = load_params(params_path)
     check_effects(params, effects, str(params_path))
@@ -166,10 +174,12 @@ def verify(
             debug=debugging(),
             effects=effects,
             sampling=sampling,
+            start=start,
         )
     for bad in result.failures:
         click.echo(printable(f"odocov: error: {bad.message}"), err=True)
     notes = [
+        *flag_notes(),
         *method_notes(method, params),
         *effects_notes(effects),
         *([] if sampling is None else sampling_notes(sampling.samples, sampling.seed)),

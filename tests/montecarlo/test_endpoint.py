@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -9,6 +10,7 @@ import numpy.typing as npt
 import pytest
 from scipy import stats
 
+from odocov.log import Fixes
 from odocov.montecarlo.endpoint import Sampled, Sampling, sampled_fix_tests
 from odocov.montecarlo.sampling import Samples
 from odocov.params import EffectName, ModelForm, ModelUncertainty, RobotParams
@@ -139,3 +141,28 @@ def test_check_run_with_montecarlo_on_the_seed_vehicle() -> None:
     other = check_run(sim.log, SEED_VEHICLE, Sampled.MONTECARLO, sampling=Sampling(4000, seed=8),
                       index=1)  # fmt: skip
     assert not np.array_equal(other.fixes.d2, run.fixes.d2)
+
+
+def test_montecarlo_on_fixes_without_heading_tests_xy_only() -> None:
+    # Fixes that do not know their heading (GPS, many laser fixes): the Monte Carlo x-y
+    # test is the one made with headings, draw for draw (the fix noise in x-y does not
+    # depend on the heading's, the simulator's fix covariances being diagonal), and the
+    # full pose is not tested where the heading is unknown.
+    rng = np.random.default_rng(43)
+    sim = simulate_run(parse_path("straight:1,arc:1:60"), SEED_VEHICLE, rng, rate_hz=20,
+                       fix_interval_s=1.0)  # fmt: skip
+    fx = sim.log.fixes
+    assert np.all(fx.cov[:, :2, 2] == 0)
+    known = np.ones((len(fx), 3), dtype=bool)
+    known[2:4, 2] = False  # two compared fixes without heading
+    some = dataclasses.replace(sim.log, fixes=Fixes(fx.t_s, fx.pose, fx.cov, fx.has_cov, known))
+    sampling = Sampling(2000, seed=44)
+    full = check_run(sim.log, SEED_VEHICLE, Sampled.MONTECARLO, sampling=sampling)
+    mixed = check_run(some, SEED_VEHICLE, Sampled.MONTECARLO, sampling=sampling)
+    np.testing.assert_array_equal(mixed.fixes.pose_tested, known[1:, 2])
+    np.testing.assert_allclose(mixed.fixes.d2, full.fixes.d2, rtol=1e-12)
+    tested = mixed.fixes.pose_tested
+    assert np.all(np.isnan(mixed.fixes.d2_pose[~tested]))
+    assert mixed.sampled is not None and np.all(np.isnan(mixed.sampled.p_value_pose[~tested]))
+    np.testing.assert_allclose(mixed.fixes.d2_pose[tested], full.fixes.d2_pose[tested], rtol=1e-12)
+    assert np.all(np.isfinite(mixed.fixes.d2))
