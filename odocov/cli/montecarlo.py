@@ -17,12 +17,15 @@ from odocov.cli.options import (
     debugging,
     dir_option,
     effects_option,
+    flag_notes,
     force_option,
     integration_option,
     json_option,
     log_options,
     method_option,
     params_option,
+    start_options,
+    without_reference,
 )
 from odocov.errors import OdocovError
 from odocov.guard import check_log_values, collected_warnings
@@ -30,6 +33,7 @@ from odocov.io import ReadOptions, read_log
 from odocov.montecarlo import montecarlo as run_montecarlo
 from odocov.params import DEFAULT_EFFECTS, EffectName, check_effects, load_params
 from odocov.propagation import Integration, Method
+from odocov.replay import StartSpec
 from odocov.report.document import montecarlo_document
 from odocov.report.files import plan_outputs
 from odocov.report.text import montecarlo_notes, montecarlo_summary
@@ -111,6 +115,13 @@ def parse_times(
     type=IntRange(min=1),
     help="Chunks of runs worked on at once (default: every core).",
 )
+@start_options(given=True)
+@click.option(
+    "--no-reference",
+    is_flag=True,
+    help="Read no reference fixes (neither the reference topic chosen without a flag nor"
+    " fixes.csv): the runs start at --start, else at zero.",
+)
 @log_options
 @force_option
 @debug_option
@@ -129,6 +140,8 @@ def montecarlo(
     json_path: Path | None,
     out_dir: Path | None,
     jobs: int | None,
+    start: StartSpec,
+    no_reference: bool,
     read_options: ReadOptions,
     force: bool,
 ) -> None:
@@ -143,9 +156,13 @@ def montecarlo(
     mean and covariance at the endpoint (and --at times), each method's relative
     difference of 2-norms (the seed's eq. 7), Frobenius distance, axis angle,
     eigenvalue and sigma ratios, and whether it agrees within sampling error; the
-    chi-square normality tests of the runs. With --json - the JSON is the only output
-    on standard output.
+    chi-square normality tests of the runs. The runs start as replay's: at the first
+    reference fix (--start-heading gives a heading the fix does not know), else at
+    --start, else at zero. With --json - the JSON is the only output on standard
+    output.
     """
+    if no_reference:
+        read_options = without_reference(read_options, start)
     params = load_params(params_path)
     check_effects(params, effects, str(params_path))
     names = ["report.json", "cloud.png", "track.png"] + (["envelope.png"] if envelope else [])
@@ -172,9 +189,12 @@ def montecarlo(
             envelope_k=k if envelope else None,
             track_points=None if out_dir is None else TRACK_POINTS,
             threads=jobs,
+            start=start,
         )
     notes = [
+        *flag_notes(),
         *data.notes,
+        *result.start.notes,
         *warned,
         *montecarlo_notes(
             [e.value for e in effects], model_noise, declared=effects != DEFAULT_EFFECTS

@@ -40,7 +40,7 @@ from odocov.propagation import (
     propagate,
     with_sigma_points,
 )
-from odocov.replay import Start, run_start
+from odocov.replay import Start, StartSpec, run_start
 from odocov.wheels import encoder_counts
 
 FloatArray = npt.NDArray[np.float64]
@@ -215,11 +215,12 @@ def montecarlo(
     track_points: int | None = None,
     keep: int = KEEP_RUNS,
     threads: int | None = None,
+    start: StartSpec | None = None,
 ) -> MonteCarloRun:
     """Monte Carlo of a log against the paper, exact and sigma propagations (seed sec. III).
 
     Args:
-        log: the run; it starts at its first fix (else at zero), as in replay.
+        log: the run; it starts as in replay (:func:`odocov.replay.run_start`).
         params: declared parameters, their uncertainty and the effects.
         rng: where the runs' numbers come from.
         samples: M, the runs (at least 10, for the normality test).
@@ -233,9 +234,12 @@ def montecarlo(
         track_points: about this many points along the run for the track figure.
         keep: keep at most this many runs' poses (normality, standard errors, cloud).
         threads: chunks of runs worked on at once (default: every core).
+        start: how the run starts (the start flags); None: at its first fix, else at
+            zero.
 
     Raises:
         LogFormatError: the start or a time lies outside the encoder log.
+        StartError: the run cannot start as asked (:func:`odocov.replay.run_start`).
         ParamsError: an effect the params have no section for.
         ValueError: fewer than 10 samples.
     """
@@ -243,11 +247,11 @@ def montecarlo(
         raise ValueError(f"Monte Carlo needs at least 10 runs, got {samples}")
     chosen = tuple(dict.fromkeys(effects))
     scheme = default_integration(method) if integration is None else integration
-    start = run_start(log)
+    begin = run_start(log, start=start)
     wanted = np.asarray(at_times, dtype=np.float64).reshape(-1)
     try:
         counts = encoder_counts(log.wheels, params, integration=scheme)
-        series = steps_from(counts, start.t_s, wanted)
+        series = steps_from(counts, begin.t_s, wanted)
     except LogFormatError as err:
         raise LogFormatError(f"{log.source}: {err}") from None
     nr, nl, n = series.n_right, series.n_left, series.steps
@@ -266,8 +270,8 @@ def montecarlo(
         samples=samples,
         integration=scheme,
         effects=chosen,
-        pose0=start.pose,
-        cov0=start.cov,
+        pose0=begin.pose,
+        cov0=begin.cov,
         model_noise=model_noise,
         at=np.concatenate((points, mc_track)),
         keep_at=points,
@@ -276,8 +280,8 @@ def montecarlo(
     )
     effective = with_effects(params, chosen)
     compared = effective if model_noise else effective.with_uncertainty(model=ModelUncertainty())
-    cov0 = start.cov if model_noise else np.zeros((3, 3))
-    props = _propagations(nr, nl, compared, scheme, start, cov0, points)
+    cov0 = begin.cov if model_noise else np.zeros((3, 3))
+    props = _propagations(nr, nl, compared, scheme, begin, cov0, points)
     rr, rl = params.right_wheel_radius_m, params.left_wheel_radius_m
     scale = 2.0 * np.pi / params.counts_per_revolution
     travelled = np.concatenate(([0.0], np.cumsum(np.abs(0.5 * scale * (rr * nr + rl * nl)))))
@@ -289,7 +293,7 @@ def montecarlo(
     if chosen != DEFAULT_EFFECTS:
         alone = params.with_uncertainty(model=ModelUncertainty())
         declared = propagate(
-            nr, nl, alone, method=Method.EXACT, integration=scheme, pose0=start.pose, cov0=cov0
+            nr, nl, alone, method=Method.EXACT, integration=scheme, pose0=begin.pose, cov0=cov0
         )
     track = None
     if track_index.size:
@@ -299,7 +303,7 @@ def montecarlo(
             effective,
             method,
             scheme,
-            start,
+            begin,
             track_index,
             series.t_s,
             runs,
@@ -309,7 +313,7 @@ def montecarlo(
     envelope = None
     if envelope_k is not None:
         envelope = envelope_check(
-            nr, nl, effective, k=envelope_k, integration=scheme, pose0=start.pose
+            nr, nl, effective, k=envelope_k, integration=scheme, pose0=begin.pose
         )
     cloud = runs.kept_at(int(n))
     return MonteCarloRun(
@@ -320,7 +324,7 @@ def montecarlo(
         model_noise=model_noise,
         samples=runs.count,
         steps=n,
-        start=start,
+        start=begin,
         params=compared,
         points=result_points,
         declared=declared,

@@ -167,3 +167,33 @@ def test_replay_and_verify_take_the_effects(tmp_path: Path) -> None:
     assert json.loads(v.read_text(encoding="utf-8"))["effects"] == ["load"]
     bad = run("verify", CURVE, "--params", ROBOT_TOML, "--effects", "thermal")
     assert bad.exit_code == 2 and "no [thermal] section" in bad.stderr
+
+
+def test_the_start_flags_as_for_replay(tmp_path: Path) -> None:
+    # A reference of t,x,y only (GPS, a LEGO robot's camera): the runs cannot start
+    # without a heading, --start-heading gives it; --no-reference --start starts them at
+    # a given pose at the first encoder sample, like replay.
+    log = tmp_path / "curve"
+    made = run("simulate", log, "--params", ROBOT_TOML, "--path", "straight:1,arc:1:90",
+               "--seed", 3, "--rate", 10)  # fmt: skip
+    assert made.exit_code == 0, made.output
+    rows = (log / "fixes.csv").read_text(encoding="utf-8").splitlines()
+    (log / "fixes.csv").write_text(
+        "\n".join(",".join(r.split(",")[:3]) for r in rows) + "\n", encoding="utf-8"
+    )
+    refused = CliRunner().invoke(cli, ["montecarlo", str(log), "--params", str(ROBOT_TOML),
+                                       "--samples", "100", "--seed", "1"])  # fmt: skip
+    assert refused.exit_code == 2 and "--start-heading" in refused.stderr
+    out = tmp_path / "mc.json"
+    given = run("montecarlo", log, "--params", ROBOT_TOML, "--samples", 200, "--seed", 1,
+                "--start-heading", "0deg", "--json", out)  # fmt: skip
+    assert given.exit_code == 0, given.output
+    doc = json.loads(out.read_text(encoding="utf-8"))
+    assert doc["start"]["pose"][2] == 0.0
+    assert any("start heading" in note for note in doc["notes"])
+    bare = run("montecarlo", log, "--params", ROBOT_TOML, "--samples", 200, "--seed", 1,
+               "--no-reference", "--start", "1,2,90deg", "--json", out, "--force")  # fmt: skip
+    assert bare.exit_code == 0, bare.output
+    doc = json.loads(out.read_text(encoding="utf-8"))
+    np.testing.assert_allclose(doc["start"]["pose"], [1.0, 2.0, np.pi / 2])
+    assert doc["start"]["t"] == 0.0
