@@ -23,6 +23,7 @@ from odocov.cli.options import (
     json_option,
     log_options,
     method_option,
+    no_reference_option,
     params_option,
     start_options,
     without_reference,
@@ -116,12 +117,7 @@ def parse_times(
     help="Chunks of runs worked on at once (default: every core).",
 )
 @start_options(given=True)
-@click.option(
-    "--no-reference",
-    is_flag=True,
-    help="Read no reference fixes (neither the reference topic chosen without a flag nor"
-    " fixes.csv): the runs start at --start, else at zero.",
-)
+@no_reference_option
 @log_options
 @force_option
 @debug_option

@@ -517,6 +517,15 @@ def start_options(*, given: bool) -> Callable[[F], F]:
     return decorate
 
 
+#: --no-reference: read no reference fixes (replay, montecarlo), see :func:`without_reference`.
+no_reference_option = click.option(
+    "--no-reference",
+    is_flag=True,
+    help="Read no reference fixes (neither the reference topic chosen without a flag nor"
+    " fixes.csv): the run starts at --start, else at zero.",
+)
+
+
 def without_reference(options: ReadOptions, start: StartSpec) -> ReadOptions:
     """The reader settings of ``--no-reference``: no reference fixes read.
 

@@ -19,6 +19,7 @@ from odocov.cli.options import (
     json_option,
     log_options,
     method_option,
+    no_reference_option,
     params_option,
     start_options,
     without_reference,
@@ -58,12 +59,7 @@ OUT_FILES = ("track.csv", "track.png", "report.json")
     help="Keep every N-th step in track.csv (the last step is always kept).",
 )
 @start_options(given=True)
-@click.option(
-    "--no-reference",
-    is_flag=True,
-    help="Read no reference fixes (neither the reference topic chosen without a flag nor"
-    " fixes.csv): the run starts at --start, else at zero.",
-)
+@no_reference_option
 @log_options
 @force_option
 @debug_option
