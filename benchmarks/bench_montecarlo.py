@@ -41,10 +41,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def straightforward(
-    n_right: FloatArray, n_left: FloatArray, rows: FloatArray, n0: float, chunk: int = 4096
+    n_right: FloatArray, n_left: FloatArray, rows: FloatArray, n0: float, chunk: int = 256
 ) -> FloatArray:
     """Arc endpoints of many parameter sets, the way a newcomer would write it in numpy:
-    a (chunk x steps) array of headings, cos and sin, sums (seed eq. 1 with the chord)."""
+    a (chunk x steps) array of headings, cos and sin, sums (seed eq. 1 with the chord).
+
+    The chunk is the baseline's best of those tried: 2e4 runs over the 6051-step path
+    took 22.1, 16.4, 25.0 and 30.1 s in chunks of 64, 256, 1024 and 4096 runs (one-off,
+    load average about 5).
+    """
     scale = 2.0 * math.pi / n0
     turn_r = scale * np.concatenate(([0.0], np.cumsum(n_right)))
     turn_l = scale * np.concatenate(([0.0], np.cumsum(n_left)))
