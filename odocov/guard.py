@@ -27,7 +27,7 @@ from odocov.log import Log, OdometryTrack, WheelStream, first_nonfinite
 from odocov.params import RobotParams
 from odocov.propagation import Integration, Method, Propagation, default_integration
 from odocov.replay import Replay, Start, run_start
-from odocov.verify import RunCheck
+from odocov.verify import RunCheck, propagation_of
 
 __all__ = [
     "NonFiniteError",
@@ -205,7 +205,9 @@ def check_run_finite(run: RunCheck, log: Log, params: RobotParams) -> None:
         and not np.any(np.isnan(fixes.d2_pose) & fixes.pose_tested)
     ):
         return
-    raise _nonfinite_error(log, params, run.method, None, run.integration, run.start)
+    raise _nonfinite_error(
+        log, params, propagation_of(run.method), None, run.integration, run.start
+    )
 
 
 def check_replay_finite(

@@ -13,12 +13,14 @@ from odocov.cli.options import (
     debug_option,
     debugging,
     dir_option,
+    effects_option,
     flag_notes,
     force_option,
     integration_option,
     json_option,
     log_options,
     method_option,
+    no_reference_option,
     params_option,
     start_options,
     without_reference,
@@ -26,13 +28,13 @@ from odocov.cli.options import (
 from odocov.errors import OdocovError
 from odocov.guard import check_log_values, check_replay_finite, collected_warnings
 from odocov.io import ReadOptions, read_log
-from odocov.params import load_params
+from odocov.params import EffectName, load_params, with_effects
 from odocov.propagation import Integration, Method
 from odocov.replay import StartSpec
 from odocov.replay import replay as run_replay
 from odocov.report.document import replay_document
 from odocov.report.files import plan_outputs
-from odocov.report.text import linearisation_notes, method_notes, replay_summary
+from odocov.report.text import effects_notes, linearisation_notes, method_notes, replay_summary
 
 #: Files written into --out.
 OUT_FILES = ("track.csv", "track.png", "report.json")
@@ -74,6 +76,7 @@ def table_rows(poses: int, draw_every: int, every: int) -> npt.NDArray[np.intp]:
 @params_option
 @method_option
 @integration_option
+@effects_option
 @json_option
 @dir_option(
     "--out",
@@ -88,12 +91,7 @@ def table_rows(poses: int, draw_every: int, every: int) -> npt.NDArray[np.intp]:
     help="Keep every N-th step in track.csv (the last step is always kept).",
 )
 @start_options(given=True)
-@click.option(
-    "--no-reference",
-    is_flag=True,
-    help="Read no reference fixes (neither the reference topic chosen without a flag nor"
-    " fixes.csv): the run starts at --start, else at zero.",
-)
+@no_reference_option
 @log_options
 @force_option
 @debug_option
@@ -102,6 +100,7 @@ def replay(
     params_path: Path,
     method: Method,
     integration: Integration | None,
+    effects: tuple[EffectName, ...],
     json_path: Path | None,
     out_dir: Path | None,
     every: int,
@@ -120,7 +119,7 @@ def replay(
     """
     if no_reference:
         read_options = without_reference(read_options, start)
-    params = load_params(params_path)
+    params = with_effects(load_params(params_path), effects, str(params_path))
     plan = plan_outputs(
         inputs=[log, params_path],
         files=[json_path],
@@ -145,9 +144,10 @@ def replay(
         *result.start.notes,
         *warned,
         *method_notes(method, params),
+        *effects_notes(effects),
         *linearisation_notes(method, [result.linearisation()]),
     ]
-    doc = replay_document(result, params_path, notes)
+    doc = replay_document(result, params_path, notes, effects=effects)
     if not plan.to_stdout:
         click.echo(replay_summary(doc))
     if json_path is not None:
