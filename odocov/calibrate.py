@@ -193,7 +193,7 @@ def prepare_run(
         )
     begin = run_start(log, start=start)
     fix_t = log.fixes.t_s
-    t_end = float(log.wheels.t_s[-1])
+    t_end = float(log.wheels.t_last_s)
     # After a start at a fix the later fixes are compared; after a given start, every fix.
     later = fix_t > begin.t_s if begin.source is StartSource.FIRST_FIX else fix_t >= begin.t_s
     compared = np.flatnonzero(later & (fix_t <= t_end) & np.any(log.fixes.known, axis=1))

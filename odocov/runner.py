@@ -42,10 +42,12 @@ import numpy as np
 from odocov.errors import OdocovError
 from odocov.guard import check_log_values, check_run_finite, collected_warnings
 from odocov.io import MissingLog, ReadOptions, find_logs, import_reader, log_kind, read_log
-from odocov.params import RobotParams
+from odocov.montecarlo.endpoint import Sampling
+from odocov.params import DEFAULT_EFFECTS, EffectName, RobotParams
 from odocov.propagation import Integration, Method
 from odocov.replay import StartSpec
 from odocov.verify import (
+    CheckMethod,
     LogFailure,
     RunCheck,
     VerifyResult,
@@ -60,6 +62,7 @@ __all__ = [
     "WorkerDied",
     "default_jobs",
     "jobs_for",
+    "parallel_jobs",
     "run_in_processes",
     "verify_paths",
 ]
@@ -105,19 +108,35 @@ def _log_bytes(path: Path) -> int:
     return 0
 
 
+def parallel_jobs() -> int:
+    """Every core (:func:`default_jobs`), unless other work already takes them all.
+
+    When the 1-minute load average is at least the number of cores, one process: on 2
+    cores with two busy processes beside it, verify of 1000 short logs took 1.17x as
+    long with two workers as with one, for 21 % more CPU, while on an idle machine two
+    took 0.60x (benchmarks/bench_verify.py, README "Performance").
+    """
+    cores = default_jobs()
+    try:
+        load = os.getloadavg()[0]
+    except OSError:  # no load average: assume the cores are free
+        return cores
+    return 1 if load >= cores else cores
+
+
 def jobs_for(logs: Sequence[Path]) -> int:
     """The processes to verify these logs in, when the caller does not say.
 
-    Every core (:func:`default_jobs`) for a set of at least :data:`PARALLEL_FROM_LOGS`
-    logs or :data:`PARALLEL_FROM_BYTES` bytes, else this process alone.
+    :func:`parallel_jobs` for a set of at least :data:`PARALLEL_FROM_LOGS` logs or
+    :data:`PARALLEL_FROM_BYTES` bytes, else this process alone.
     """
     if len(logs) >= PARALLEL_FROM_LOGS:
-        return default_jobs()
+        return parallel_jobs()
     total = 0
     for path in logs:
         total += _log_bytes(path)
         if total >= PARALLEL_FROM_BYTES:
-            return default_jobs()
+            return parallel_jobs()
     return 1
 
 
@@ -346,12 +365,14 @@ class _Task:
     path: Path
     index: int
     params: RobotParams
-    method: Method
+    method: CheckMethod
     integration: Integration | None
     confidence: float
     options: ReadOptions
     track_points: int | None
     debug: bool
+    effects: tuple[EffectName, ...] = DEFAULT_EFFECTS
+    sampling: Sampling | None = None
     start: StartSpec | None = None
 
 
@@ -374,6 +395,8 @@ def _verify_one(task: _Task) -> RunCheck | LogFailure:
                 confidence=task.confidence,
                 track_points=task.track_points,
                 index=task.index,
+                effects=task.effects,
+                sampling=task.sampling,
                 start=task.start,
             )
             check_run_finite(run, log, task.params)
@@ -409,7 +432,7 @@ def verify_paths(
     paths: Sequence[Path],
     params: RobotParams,
     *,
-    method: Method = Method.EXACT,
+    method: CheckMethod = Method.EXACT,
     integration: Integration | None = None,
     confidence: float = 0.95,
     alpha: float = 0.05,
@@ -419,6 +442,8 @@ def verify_paths(
     jobs: int | None = None,
     on_progress: Progress | None = None,
     debug: bool = False,
+    effects: tuple[EffectName, ...] = DEFAULT_EFFECTS,
+    sampling: Sampling | None = None,
     start: StartSpec | None = None,
 ) -> VerifyResult:
     """Verify the logs that ``paths`` name, each against its reference fixes.
@@ -430,7 +455,7 @@ def verify_paths(
         paths: logs, or directories searched for logs (see :func:`odocov.io.find_logs`);
             a log named twice is verified once.
         params: declared parameters and uncertainty.
-        method: EXACT, PAPER or SIGMA.
+        method: EXACT, PAPER, SIGMA or MONTECARLO.
         integration: the scheme of each step; default: the method's.
         confidence: p of the ellipses, in (0, 1).
         alpha: significance of the set's binomial test and ANEES bounds.
@@ -443,6 +468,9 @@ def verify_paths(
         on_progress: called as ``on_progress(done, total)`` once the logs are found
             (done = 0) and after each log.
         debug: let the first error inside a log through instead of recording it.
+        effects: what the parameters' uncertainty is made of (``--effects``).
+        sampling: the runs of MONTECARLO; in worker processes each log's runs use one
+            thread (the processes use the cores).
         start: how each run starts (e.g. the heading of a first fix without one).
 
     Returns:
@@ -457,6 +485,11 @@ def verify_paths(
     if track_points is not None and track_points < 1:
         raise ValueError("track_points must be at least 1")
     found = find_logs(paths)
+    workers = (
+        jobs_for([f for f in found if not isinstance(f, MissingLog)]) if jobs is None else jobs
+    )
+    if sampling is not None and workers > 1:
+        sampling = dataclasses.replace(sampling, threads=1)
     tasks = [
         _Task(
             path=item,
@@ -468,6 +501,8 @@ def verify_paths(
             options=options or ReadOptions(),
             track_points=track_points,
             debug=debug,
+            effects=effects,
+            sampling=sampling,
             start=start,
         )
         for i, item in enumerate(found)
@@ -481,7 +516,7 @@ def verify_paths(
     outcomes = run_in_processes(
         _verify_one,
         tasks,
-        jobs_for([t.path for t in tasks]) if jobs is None else jobs,
+        workers,
         on_progress,
         None if debug else _crashed,
     )

@@ -50,18 +50,24 @@ from odocov.angles import wrap_angle
 from odocov.ellipse import Ellipse, confidence_ellipse
 from odocov.errors import LogFormatError
 from odocov.joint import RunBlock, StackedTest, run_block, stacked_test
-from odocov.log import Log
-from odocov.params import RobotParams
+from odocov.log import Log, steps_from
+from odocov.montecarlo.endpoint import Sampled, SampledFixes, Sampling, sampled_fix_tests
+from odocov.montecarlo.sampling import sample_runs
+from odocov.params import DEFAULT_EFFECTS, EffectName, RobotParams, with_effects
 from odocov.propagation import Integration, Method, default_integration
 from odocov.propagation.sigma import Linearisation
-from odocov.replay import Start, StartSource, StartSpec, replay, run_start
+from odocov.replay import Replay, Start, StartSource, StartSpec, replay, run_start
 from odocov.stats import binomial_sf, chi2_quantile, clopper_pearson
-from odocov.wheels import encoder_counts
+from odocov.wheels import count_blocks, encoder_counts
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+#: What a run is checked with: a propagation's ellipse, or Monte Carlo runs
+#: (``--method montecarlo``, :mod:`odocov.montecarlo.endpoint`).
+CheckMethod = Method | Sampled
 
 __all__ = [
+    "CheckMethod",
     "Consistency",
     "FixCheck",
     "FixSeries",
@@ -77,6 +83,7 @@ __all__ = [
     "find_copies",
     "log_fingerprint",
     "mahalanobis_squared",
+    "propagation_of",
     "same_robot_statistics",
     "set_statistics",
     "summarize",
@@ -108,6 +115,12 @@ def check_probability(name: str, value: float) -> None:
     """Refuse a probability (confidence, alpha) outside (0, 1) with a ValueError."""
     if not (math.isfinite(value) and 0.0 < value < 1.0):
         raise ValueError(f"{name} must lie strictly between 0 and 1, got {float(value)!r}")
+
+
+def propagation_of(method: CheckMethod) -> Method:
+    """The propagation a check uses: its own, or the exact method beside Monte Carlo (whose
+    ellipse, track and linearisation check a report still shows)."""
+    return method if isinstance(method, Method) else Method.EXACT
 
 
 def mahalanobis_squared(e: npt.ArrayLike, cov: npt.ArrayLike) -> FloatArray:
@@ -301,12 +314,14 @@ class RunCheck:
         track_cov: (T, 3, 3) their covariances.
         notes: remarks a report should carry (e.g. fixes that could not be compared).
         index: position of the log in the input (for ordering reports).
+        sampled: the Monte Carlo tests (``--method montecarlo``), else None; ``fixes``
+            then holds their d2 (the chi-square d2 of each p-value), mean and covariance.
         fingerprint: the content of the log that was checked (:func:`log_fingerprint`);
             runs with the same fingerprint are copies of one run. Empty: unknown.
     """
 
     source: str
-    method: Method
+    method: CheckMethod
     integration: Integration
     confidence: float
     start: Start
@@ -317,6 +332,7 @@ class RunCheck:
     track_cov: FloatArray
     notes: tuple[str, ...] = ()
     index: int = 0
+    sampled: SampledFixes | None = None
     fingerprint: str = ""
 
     @property
@@ -381,12 +397,14 @@ class LogCopy:
 def check_run(
     log: Log,
     params: RobotParams,
-    method: Method = Method.EXACT,
+    method: CheckMethod = Method.EXACT,
     *,
     integration: Integration | None = None,
     confidence: float = 0.95,
     track_points: int | None = None,
     index: int = 0,
+    effects: tuple[EffectName, ...] = DEFAULT_EFFECTS,
+    sampling: Sampling | None = None,
     start: StartSpec | None = None,
 ) -> RunCheck:
     """Test a run's propagated uncertainty against its reference fixes (seed sec. V, Figs. 11, 13).
@@ -401,13 +419,18 @@ def check_run(
     Args:
         log: the run, with at least two reference fixes inside the encoder log.
         params: declared parameters and uncertainty.
-        method: EXACT, PAPER or SIGMA (tested against its sigma-point mean).
+        method: EXACT, PAPER or SIGMA (tested against its sigma-point mean), or
+            MONTECARLO (:func:`sampled_series`; the exact method gives the track).
         integration: the scheme of each step; default
             :func:`odocov.propagation.default_integration` of the method.
         confidence: p of the tests, in (0, 1).
         track_points: keep an odometric track of about this many poses (for plots);
             None keeps none.
         index: position of the log in the input, carried into the result.
+        effects: what the parameters' uncertainty is made of: the propagations take the
+            effects' covariance as C_p (:func:`odocov.params.with_effects`), Monte Carlo
+            draws them.
+        sampling: the runs of MONTECARLO (default :class:`Sampling` ()).
         start: how the run starts (the start flags); None: at its first fix, which must
             know every axis.
 
@@ -426,7 +449,7 @@ def check_run(
     begin = run_start(log, start=start)
     fixes = log.fixes
     fix_t = fixes.t_s
-    t_end = float(log.wheels.t_s[-1])
+    t_end = log.wheels.t_last_s
     # After a start at a fix the later fixes are compared; after a given start, every fix.
     later = fix_t > begin.t_s if begin.source is StartSource.FIRST_FIX else fix_t >= begin.t_s
     inside_log = later & (fix_t <= t_end)
@@ -461,10 +484,12 @@ def check_run(
         if track_points < 1:
             raise ValueError("track_points must be at least 1")
         track_every = max(1, math.ceil(len(log.wheels) / track_points))
-    scheme = default_integration(method) if integration is None else integration
+    propagated = propagation_of(method)
+    scheme = default_integration(propagated) if integration is None else integration
     result = replay(
-        log, params, method, integration=scheme, at_times=fix_t[compared],
-        track_every=track_every, check_time=float(fix_t[compared][-1]), start=begin,
+        log, with_effects(params, effects), propagated, integration=scheme,
+        at_times=fix_t[compared], track_every=track_every,
+        check_time=float(fix_t[compared][-1]), start=begin,
     )  # fmt: skip
 
     odo = np.array(result.at.pose)
@@ -497,6 +522,11 @@ def check_run(
         sensitivity=result.at.sensitivity,
         random_cov=result.at.random_cov,
     )
+    sampled = None
+    if method is Sampled.MONTECARLO:
+        series, sampled = sampled_series(
+            result, log, compared, params, effects, sampling or Sampling(), index
+        )
     if result.track is not None:
         track_t, track_pose, track_cov = result.track_t_s, result.track.pose, result.track.cov
     else:
@@ -514,6 +544,7 @@ def check_run(
         track_cov=readonly_copy(track_cov),
         notes=tuple(notes),
         index=index,
+        sampled=sampled,
         fingerprint=log_fingerprint(log, params, scheme),
     )
 
@@ -541,15 +572,24 @@ def _quantised(values: npt.ArrayLike, quantum: float) -> bytes:
     return q.tobytes()
 
 
-def _digest_series(digest: Any, series: npt.NDArray[Any], quantum: float) -> None:
-    """Digest a long (N,) series relative to its first value, rounded, block by block.
+class _SeriesDigest:
+    """The digest of a long (N,) series relative to its first value, rounded, fed block
+    by block (the same digest however the series is cut).
 
-    int64 counts are taken relative to their first in int64 (exact), as
-    :func:`odocov.log.steps_from` takes them.
+    int64 counts are taken relative to their first in int64 (exact), as the step grid
+    (:class:`odocov.log.StepGrid`) takes them.
     """
-    first = series[:1]
-    for i in range(0, series.shape[0], _DIGEST_BLOCK):
-        digest.update(_quantised(series[i : i + _DIGEST_BLOCK] - first, quantum))
+
+    def __init__(self, quantum: float) -> None:
+        self.quantum = quantum
+        self.digest = hashlib.blake2b(digest_size=16)
+        self.first: npt.NDArray[Any] | None = None
+
+    def add(self, values: npt.NDArray[Any]) -> None:
+        if self.first is None:
+            self.first = values[:1]
+        for i in range(0, values.shape[0], _DIGEST_BLOCK):
+            self.digest.update(_quantised(values[i : i + _DIGEST_BLOCK] - self.first, self.quantum))
 
 
 def _significant(values: npt.ArrayLike, digits: int) -> bytes:
@@ -567,16 +607,16 @@ def log_fingerprint(
 ) -> str:
     """A digest of what a log gives verify: its encoder counts and its reference fixes.
 
-    The wheel data are taken as the counts they become
-    (:func:`odocov.wheels.encoder_counts`: int64 counter readings, wheel angles [rad] and
-    odometry tracks alike), relative to the first sample, with the sample times relative
-    to it; the fixes by time, known axes, pose (the heading by its cosine and sine, so
-    that a heading unwrapped in one file and wrapped in another is the same) and
-    covariance. Values are rounded before they are digested (times to 1 ms, counts to
-    1/1000 of a count, fix positions and the cosine and sine of their headings to 1e-6,
-    covariances to 6 significant digits), so the same
-    run read from CSV, MCAP or a ROS bag -- integer counts in one, angles in float64 in
-    another, seconds written with 9 decimals or stamped in nanoseconds -- gives the same
+    The wheel data are taken as the counts they become, block by block
+    (:func:`odocov.wheels.count_blocks`: int64 counter readings, wheel angles [rad] and
+    odometry tracks alike; a long log is not held), relative to the first sample, with
+    the sample times relative to it; the fixes by time, known axes, pose (the heading by
+    its cosine and sine, so that a heading unwrapped in one file and wrapped in another
+    is the same) and covariance. Values are rounded before they are digested (times to
+    1 ms, counts to 1/1000 of a count, fix positions and the cosine and sine of their
+    headings to 1e-6, covariances to 6 significant digits), so the same run read from
+    CSV, MCAP or a ROS bag -- integer counts in one, angles in float64 in another,
+    seconds written with 9 decimals or stamped in nanoseconds -- gives the same
     digest, and two runs that differ by a count anywhere do not.
 
     Args:
@@ -587,13 +627,19 @@ def log_fingerprint(
     Returns:
         A hex digest (32 characters).
     """
-    counts = encoder_counts(log.wheels, params, integration=integration)
+    series = [_SeriesDigest(q) for q in (_TIME_QUANTUM_S, _COUNT_QUANTUM, _COUNT_QUANTUM)]
+    samples = 0
+    t0 = 0.0
+    for block in count_blocks(log.wheels, params, integration=integration):
+        if samples == 0 and len(block):
+            t0 = float(block.t_s[0])
+        samples += len(block)
+        for part, values in zip(series, (block.t_s, block.right, block.left), strict=True):
+            part.add(values)
     digest = hashlib.blake2b(digest_size=16)
-    digest.update(np.array([len(counts), len(log.fixes)], dtype=np.int64).tobytes())
-    _digest_series(digest, counts.t_s, _TIME_QUANTUM_S)
-    for wheel in (counts.right, counts.left):
-        _digest_series(digest, wheel, _COUNT_QUANTUM)
-    t0 = float(counts.t_s[0]) if len(counts) else 0.0
+    digest.update(np.array([samples, len(log.fixes)], dtype=np.int64).tobytes())
+    for part in series:  # the times, the right and the left counts
+        digest.update(part.digest.digest())
     fixes = log.fixes
     digest.update(_quantised(fixes.t_s - t0, _TIME_QUANTUM_S))
     digest.update(fixes.known.tobytes())
@@ -604,6 +650,66 @@ def log_fingerprint(
     digest.update(_quantised(np.stack([np.cos(heading), np.sin(heading)]), _POSE_QUANTUM))
     digest.update(_significant(fixes.cov, _COV_DIGITS))
     return digest.hexdigest()
+
+
+def sampled_series(
+    result: Replay,
+    log: Log,
+    compared: npt.NDArray[np.intp],
+    params: RobotParams,
+    effects: tuple[EffectName, ...],
+    sampling: Sampling,
+    index: int,
+) -> tuple[FixSeries, SampledFixes]:
+    """The tests at a run's compared fixes from Monte Carlo runs (``--method montecarlo``).
+
+    Every run draws its parameters (with the effects), its start pose from the start
+    fix's covariance and the model noise of every step, and is re-integrated over the
+    replayed counts (:func:`odocov.montecarlo.sampling.sample_runs`); each fix is then
+    tested against the runs plus its own noise (:func:`odocov.montecarlo.endpoint.
+    sampled_fix_tests`). The series holds the runs' mean (as the odometry plus a mean
+    shift), their covariance as C_odo, and the chi-square d2 of each p-value, so that
+    the set statistics and every report read it as an ellipse test.
+
+    Args:
+        result: the run replayed with the exact method (its counts, start and fix steps).
+        log: the run's log (its fixes).
+        compared: (K,) indices of the compared fixes in ``log.fixes``.
+        params: the declared params.
+        effects: what the runs' parameters are drawn from.
+        sampling: the number of runs, the seed and the threads.
+        index: the log's place in the input (it chooses the log's random stream).
+    """
+    # The runs need every step's counts: the whole series, held (a long log is read whole).
+    counts = encoder_counts(log.wheels, params, integration=result.integration)
+    series = steps_from(counts, result.start.t_s, result.at_t_s)
+    rng = sampling.generator(index)
+    runs = sample_runs(
+        series.n_right, series.n_left, params, rng=rng, samples=sampling.samples,
+        integration=result.integration, effects=effects, pose0=result.start.pose,
+        cov0=result.start.cov, model_noise=True, at=series.marks, threads=sampling.threads,
+    )  # fmt: skip
+    ref = log.fixes.pose[compared]
+    cov_fix = log.fixes.cov[compared]
+    tests = sampled_fix_tests(runs, series.marks, ref, cov_fix, rng)
+    odometry = np.array(runs.nominal)
+    odometry[:, 2] = wrap_angle(odometry[:, 2])
+    shift = tests.mean - runs.nominal
+    innovation = ref - (odometry + shift)
+    innovation[:, 2] = wrap_angle(innovation[:, 2])
+    fixes = FixSeries(
+        t_s=readonly_copy(log.fixes.t_s[compared]),
+        odometry=readonly_copy(odometry),
+        mean_shift=readonly_copy(shift),
+        reference=readonly_copy(ref),
+        cov_odo=readonly_copy(tests.cov),
+        cov_fix=readonly_copy(cov_fix),
+        innovation=readonly_copy(innovation),
+        d2=readonly_copy(tests.d2),
+        d2_pose=readonly_copy(tests.d2_pose),
+        known=log.fixes.known[compared],
+    )
+    return fixes, tests
 
 
 @dataclass(frozen=True)
@@ -782,7 +888,7 @@ class VerifyResult:
 
     runs: tuple[RunCheck, ...]
     failures: tuple[LogFailure, ...]
-    method: Method
+    method: CheckMethod
     integration: Integration
     confidence: float
     statistics: SetStatistics | None
@@ -858,7 +964,7 @@ def summarize(
     runs: Sequence[RunCheck],
     failures: Sequence[LogFailure] = (),
     *,
-    method: Method = Method.EXACT,
+    method: CheckMethod = Method.EXACT,
     integration: Integration | None = None,
     confidence: float = 0.95,
     alpha: float = 0.05,
@@ -877,7 +983,7 @@ def summarize(
         ValueError: a run was tested at another confidence, with another method or
             another integration scheme (default: the method's).
     """
-    scheme = default_integration(method) if integration is None else integration
+    scheme = default_integration(propagation_of(method)) if integration is None else integration
     for run in runs:
         same = run.method is method and run.integration is scheme
         if run.confidence != confidence or not same:

@@ -43,6 +43,10 @@ COMMANDS = {
         "Fit the model uncertainty and the wheel radii and wheelbase to runs with reference fixes.",
     ),
     "info": ("odocov.cli.info", "Show the topics of LOG and which ones odocov would read."),
+    "montecarlo": (
+        "odocov.cli.montecarlo",
+        "Compare the propagated covariance of LOG with Monte Carlo runs of its counts.",
+    ),
     "replay": (
         "odocov.cli.replay",
         "Propagate LOG and report the endpoint pose and its uncertainty.",

@@ -26,6 +26,8 @@ import click
 from odocov.errors import StartError
 from odocov.io.options import CountsMode, ReadOptions, TimeSource
 from odocov.log import DEFAULT_MAX_WHEEL_SPEED_MPS
+from odocov.montecarlo.endpoint import Sampled
+from odocov.params import DEFAULT_EFFECTS, EffectName
 from odocov.propagation import Integration, Method
 from odocov.replay import StartFrom, StartSpec
 from odocov.report.files import OutputPlan
@@ -285,6 +287,25 @@ method_option = enum_option(
 )
 
 
+def _to_check_method(_ctx: click.Context, _param: click.Parameter, value: str) -> Method | Sampled:
+    return Sampled(value) if value in {s.value for s in Sampled} else Method(value)
+
+
+#: verify's --method: a propagation method, or montecarlo (the test from sampled runs).
+check_method_option = click.option(
+    "--method",
+    "method",
+    type=click.Choice([m.value for m in Method] + [s.value for s in Sampled]),
+    default=Method.EXACT.value,
+    show_default=True,
+    callback=_to_check_method,
+    help="exact: first order with constant parameter errors; paper: the seed's eq. 4-5;"
+    " sigma: sigma points over the parameter errors; montecarlo: the test from --samples"
+    " sampled runs (parameters, start pose and model noise drawn) and its p-value, no"
+    " ellipse assumed.",
+)
+
+
 #: --integration euler|midpoint|arc, handed to the command as an Integration (None: the
 #: method's default).
 integration_option = optional_enum_option(
@@ -294,6 +315,38 @@ integration_option = optional_enum_option(
     "How a control cycle's wheel travel becomes a pose increment: arc (the chord of the"
     " arc the wheels roll on), midpoint (RK2) or euler (the paper's eq. 1)."
     "  [default: arc; euler for --method paper]",
+)
+
+
+def parse_effects(
+    _ctx: click.Context, _param: click.Parameter, value: str
+) -> tuple[EffectName, ...]:
+    """Callback: ``normal,thermal,load`` (any of them, in any order) into effects.
+
+    Raises:
+        FlagValueError: an empty list or a name that is not an effect.
+    """
+    names = [part.strip() for part in value.split(",")]
+    known = ", ".join(e.value for e in EffectName)
+    if not any(names):
+        raise FlagValueError(f"{value!r} names no effect (use some of {known})")
+    try:
+        return tuple(dict.fromkeys(EffectName(name) for name in names))
+    except ValueError:
+        bad = next(n for n in names if n not in {e.value for e in EffectName})
+        raise FlagValueError(f"{bad!r} is not an effect (use some of {known})") from None
+
+
+#: --effects normal,thermal,load: what the parameters' uncertainty is made of.
+effects_option = click.option(
+    "--effects",
+    metavar="EFFECTS",
+    default=",".join(e.value for e in DEFAULT_EFFECTS),
+    show_default=True,
+    callback=parse_effects,
+    help="Parameter errors a run sees, comma-separated: normal (the declared C_p), thermal"
+    " and load (the params file's [thermal] / [load]: one uniform change moving the"
+    " parameters together; the propagation takes their covariance as a correlated C_p).",
 )
 
 #: --confidence P: probability of the ellipses.
@@ -464,6 +517,15 @@ def start_options(*, given: bool) -> Callable[[F], F]:
         return _decorated(command, wrapper, decorators)
 
     return decorate
+
+
+#: --no-reference: read no reference fixes (replay, montecarlo), see :func:`without_reference`.
+no_reference_option = click.option(
+    "--no-reference",
+    is_flag=True,
+    help="Read no reference fixes (neither the reference topic chosen without a flag nor"
+    " fixes.csv): the run starts at --start, else at zero.",
+)
 
 
 def without_reference(options: ReadOptions, start: StartSpec) -> ReadOptions:

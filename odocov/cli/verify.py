@@ -9,7 +9,9 @@ when the set passes and 1 when it fails.
 
 from __future__ import annotations
 
+import secrets
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -17,17 +19,18 @@ from odocov import __version__
 from odocov.cli.options import (
     IntRange,
     alpha_option,
+    check_method_option,
     confidence_option,
     debug_option,
     debugging,
     dir_option,
+    effects_option,
     file_option,
     flag_notes,
     force_option,
     integration_option,
     json_option,
     log_options,
-    method_option,
     params_option,
     progress_bar,
     start_options,
@@ -35,12 +38,20 @@ from odocov.cli.options import (
 )
 from odocov.errors import OdocovError
 from odocov.io import MissingLog, ReadOptions, find_logs
-from odocov.params import load_params
+from odocov.montecarlo.endpoint import VERIFY_SAMPLES, Sampled, Sampling
+from odocov.params import EffectName, check_effects, load_params
 from odocov.propagation import Integration, Method
 from odocov.replay import StartSpec
 from odocov.report.document import verify_document
 from odocov.report.files import plan_outputs
-from odocov.report.text import linearisation_notes, method_notes, printable, verify_summary
+from odocov.report.text import (
+    effects_notes,
+    linearisation_notes,
+    method_notes,
+    printable,
+    sampling_notes,
+    verify_summary,
+)
 from odocov.runner import verify_paths
 from odocov.verify import Verdict, with_same_robot
 
@@ -53,8 +64,21 @@ OUT_FILES = ("report.html", "report.json", "path.png", "endpoints.png", "d2.png"
 @click.command()
 @click.argument("logs", nargs=-1, required=True, metavar="LOG...", type=click.Path(path_type=Path))
 @params_option
-@method_option
+@check_method_option
 @integration_option
+@effects_option
+@click.option(
+    "--samples",
+    type=IntRange(min=10),
+    default=VERIFY_SAMPLES,
+    show_default=True,
+    help="Runs per log of --method montecarlo.",
+)
+@click.option(
+    "--seed",
+    type=IntRange(min=0),
+    help="Seed of --method montecarlo (written into the report); default: a new one.",
+)
 @confidence_option
 @alpha_option
 @click.option("--strict", is_flag=True, help="Fail when any endpoint is outside its ellipse.")
@@ -83,7 +107,7 @@ OUT_FILES = ("report.html", "report.json", "path.png", "endpoints.png", "d2.png"
     "-j",
     type=IntRange(min=1),
     help="Verify logs in this many processes (default: every core for 32 logs or 32 MB of logs"
-    " and more, else one).",
+    " and more, unless the load average already reaches the number of cores; else one).",
 )
 @start_options(given=False)
 @log_options
@@ -95,8 +119,11 @@ def verify(
     /,
     logs: tuple[Path, ...],
     params_path: Path,
-    method: Method,
+    method: Method | Sampled,
     integration: Integration | None,
+    effects: tuple[EffectName, ...],
+    samples: int,
+    seed: int | None,
     confidence: float,
     alpha: float,
     strict: bool,
@@ -129,12 +156,13 @@ def verify(
     none), 130 interrupted, 143 terminated. With --json - the JSON is the only
     output on standard output.
     """
-    if same_robot and method is Method.PAPER:
+    if same_robot and method in (Method.PAPER, Sampled.MONTECARLO):
         raise OdocovError(
-            "--same-robot needs the sensitivities A_k of the exact or sigma method; the seed's"
-            " method (--method paper) has none"
+            "--same-robot needs the sensitivities A_k of the exact or sigma method; the"
+            f" {method.value} method has none (use --method exact or sigma)"
         )
     params = load_params(params_path)
+    check_effects(params, effects, str(params_path))
     found = find_logs(logs)
     plan = plan_outputs(
         inputs=[params_path, *(f for f in found if not isinstance(f, MissingLog))],
@@ -143,6 +171,9 @@ def verify(
         force=force,
     )
 
+    sampling = None
+    if method is Sampled.MONTECARLO:
+        sampling = Sampling(samples=samples, seed=secrets.randbits(32) if seed is None else seed)
     with progress_bar("verifying") as on_progress:
         result = verify_paths(
             [f.path if isinstance(f, MissingLog) else f for f in found],
@@ -157,6 +188,8 @@ def verify(
             jobs=jobs,
             on_progress=on_progress,
             debug=debugging(),
+            effects=effects,
+            sampling=sampling,
             start=start,
         )
     if same_robot:
@@ -166,6 +199,8 @@ def verify(
     notes = [
         *flag_notes(),
         *method_notes(method, params),
+        *effects_notes(effects),
+        *([] if sampling is None else sampling_notes(sampling.samples, sampling.seed)),
         *linearisation_notes(method, [run.linearisation for run in result.runs]),
     ]
     if not plan.to_stdout:
@@ -176,9 +211,14 @@ def verify(
         "params": str(params_path),
         "odocov": __version__,
     }
-    doc = verify_document(
-        result, {"params": str(params_path), "notes": notes, "odocov_version": __version__}
-    )
+    extra: dict[str, Any] = {
+        "effects": [e.value for e in effects],
+        "params": str(params_path),
+        "notes": notes,
+    }
+    if sampling is not None:
+        extra.update(samples=sampling.samples, seed=sampling.seed)
+    doc = verify_document(result, {**extra, "odocov_version": __version__})
     if json_path is not None:
         plan.write_json(json_path, doc)
     if junit_path is not None:
