@@ -44,7 +44,7 @@ def straightforward(
     n_right: FloatArray, n_left: FloatArray, rows: FloatArray, n0: float, chunk: int = 256
 ) -> FloatArray:
     """Arc endpoints of many parameter sets, the way a newcomer would write it in numpy:
-    a (chunk x steps) array of headings, cos and sin, sums (seed eq. 1 with the chord).
+    a (chunk x steps) array of headings, cos and sin, sums (the paper's eq. 1 with the chord).
 
     The chunk is the baseline's best of those tried: 2e4 runs over the 6051-step path
     took 22.1, 16.4, 25.0 and 30.1 s in chunks of 64, 256, 1024 and 4096 runs (one-off,

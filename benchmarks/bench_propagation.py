@@ -2,8 +2,8 @@
 
 Targets (issue 2): batch endpoint-only >= 10 M steps/s on 10^6 steps, streaming
 <= 20 us per step. Each method runs in its default integration scheme (arc; euler for
-the seed's method), the exact method also with euler to show what the arc costs. The
-baseline is the straightforward loop a newcomer would write (seed eq. 1, one numpy 3x3
+the paper's method), the exact method also with euler to show what the arc costs. The
+baseline is the straightforward loop a newcomer would write (the paper's eq. 1, one numpy 3x3
 update per step), timed in the same process, so the ratio says what the vectorised
 form buys on this machine.
 

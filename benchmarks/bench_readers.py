@@ -55,7 +55,7 @@ from odocov.params import load_params
 JOINT_TOPIC = "/joint_states"
 FIX_TOPIC = "/reference/pose"
 JOINTS = ("left_wheel_joint", "right_wheel_joint")
-#: The seed's vehicle, the one the sample logs and the tests use.
+#: The paper's vehicle, the one the sample logs and the tests use.
 ROBOT_TOML = Path(__file__).resolve().parents[1] / "sample_logs" / "robot.toml"
 N0 = load_params(ROBOT_TOML).counts_per_revolution
 T0_NS = 1_700_000_000_000_000_000

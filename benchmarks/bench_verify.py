@@ -4,7 +4,7 @@ Targets (issue 14, benchmarks rather than timed tests): 1000 short CSV logs in <
 with ``--jobs 1`` and in <= 0.6x that with ``--jobs 2`` on an idle machine; a one-log
 verify in <= 0.5 s.
 
-The logs are made with ``odocov simulate`` (the seed's vehicle, a 1 m straight at
+The logs are made with ``odocov simulate`` (the paper's vehicle, a 1 m straight at
 50 Hz: 170 encoder samples and two fixes each) in a temporary directory. Every figure
 is the median of ``--repeats`` fresh processes, with the minimum and maximum beside it,
 the CPU time (user + system, the worker processes included) and the 1-minute load

@@ -2,10 +2,10 @@
 
 Vehicles are drawn from the prior of ``sample_logs/robot.toml`` (their radii and
 wheelbase differ from the nominal ones as its uncertainty says; its model noise is the
-truth). Each is calibrated (``--fit all``) on a set of test drives -- the seed's
+truth). Each is calibrated (``--fit all``) on a set of test drives -- the paper's
 forward-and-back runs of 2, 4, 6 and 8 m, two UMBmark squares each way, two 4 m
 straights, ``--repeat`` times -- and the calibrated params are verified on 8 other runs of
-the vehicle (the seed's 90 degree curve): the share of their endpoints inside the 95 %
+the vehicle (the paper's 90 degree curve): the share of their endpoints inside the 95 %
 ellipse, and how often the stacked test of the 8 runs as one vehicle's rejects at 5 %.
 
     python benchmarks/calibration_heldout.py --vehicles 100 --repeat 1 --seed 7

@@ -4,7 +4,7 @@ Each run is made by the simulator (:func:`odocov.simulate.simulate_run`): the ve
 its true wheel radii and wheelbase once from the declared uncertainty, rolls on an exact
 circular arc within each control step, is disturbed by model noise of the declared form,
 and reports whole encoder counts; reference fixes at the start and the end carry the
-seed's reference noise. Every run is then checked by :func:`odocov.verify.check_run`, the
+paper's reference noise. Every run is then checked by :func:`odocov.verify.check_run`, the
 code path of ``odocov verify`` (encoder counts, step grid, propagation, innovation against
 C_odo + C_fix), with each method x scheme, on the same simulated runs. A cell gives the
 share of runs whose endpoint lies inside the x-y ellipse (chi2_2) and the full-pose

@@ -207,7 +207,7 @@ def _propagation_rows(doc: Any) -> list[Row]:
     for key, label, target in (
         ("batch_exact_arc_endpoint", "batch propagation, exact method, arc, endpoint only",
          "≥ 10 M steps/s"),
-        ("batch_paper_euler_endpoint", "batch propagation, the seed's method, euler", ""),
+        ("batch_paper_euler_endpoint", "batch propagation, the paper's method, euler", ""),
         ("batch_sigma_arc_endpoint", "batch propagation, sigma points, arc", ""),
     ):  # fmt: skip
         r = doc.get(key)

@@ -1,7 +1,7 @@
 """Calibration from runs with reference fixes: the model uncertainty and the kinematic parameters.
 
 The runs are one vehicle's: they share one parameter error. Linearised at the current
-nominal parameters p_hat (the exact method, seed eq. 3 with constant parameter errors),
+nominal parameters p_hat (the exact method, the paper's eq. 3 with constant parameter errors),
 the innovations of every compared fix of every run are (:mod:`odocov.joint`)::
 
     e = fix - X(p_hat) = A (p - p_hat) + w + r
@@ -10,14 +10,14 @@ with the prior p ~ N(p0, C0) (the input params' nominal values and uncertainty),
 random part of the odometry error and r the fixes' error. The random part's covariance
 is linear in the model variances theta of the params' form (xi_xy and xi_delta for the
 increment forms, k_R and k_L for the wheel form), because P_{k+1} = F_k P_k F_k^T + Q_k
-with Q_k linear in them (seed eq. 2, 4): propagating unit variances once each gives
+with Q_k linear in them (the paper's eq. 2, 4): propagating unit variances once each gives
 basis matrices S_j, and within a run the random parts at two fixes k <= l are
 correlated through Phi(l, k) P_k. So::
 
     e - A (p0 - p_hat) ~ N(0, Sigma(theta))
     Sigma(theta) = blockdiag(V0_i + sum_j theta_j S_ij) + A C0 A^T
 
-- **Model uncertainty** (seed sec. IV, the calibration from forward-and-back runs of
+- **Model uncertainty** (the paper's sec. IV, the calibration from forward-and-back runs of
   several lengths and headings): theta maximises this marginal likelihood (the
   parameter error integrated out with its prior: the stacked likelihood that
   ``verify --same-robot`` tests), by Fisher scoring on theta >= 0 with the score
@@ -972,12 +972,12 @@ def calibrate(
             know); None: at the first fix, which must know every axis.
 
     Raises:
-        CalibrationError: no runs, the seed's method, or results that are not plausible.
+        CalibrationError: no runs, the paper's method, or results that are not plausible.
         LogFormatError: a log without usable fixes.
     """
     if method is Method.PAPER:
         raise CalibrationError(
-            "calibration needs the sensitivities A_k of the exact method, which the seed's"
+            "calibration needs the sensitivities A_k of the exact method, which the paper's"
             " method (--method paper) does not have: use --method exact or sigma"
         )
     if not logs:

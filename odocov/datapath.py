@@ -186,7 +186,7 @@ def propagate_log(
         check.finish(again)
         raise
     run = BlockPropagation(params, method=method, integration=integration, pose0=pose0, cov0=cov0)
-    # The linearisation check: the sigma points, and for the seed's method first order.
+    # The linearisation check: the sigma points, and for the paper's method first order.
     sigma = SigmaReckoning(params, integration, pose0) if method is not Method.SIGMA else None
     exact = None
     if method is Method.PAPER:

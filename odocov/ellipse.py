@@ -1,7 +1,7 @@
 """Confidence ellipses of planar covariances.
 
 The ellipse of probability p of an x-y covariance C is {e : e^T C^-1 e <= chi2_2(p)} (the
-seed's 95 % ellipses, Figs. 2-5); :func:`chi2_quantile` is
+paper's 95 % ellipses, Figs. 2-5); :func:`chi2_quantile` is
 :func:`odocov.stats.chi2_quantile`, which needs no scipy.
 """
 

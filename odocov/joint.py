@@ -3,7 +3,7 @@
 The set statistics of :mod:`odocov.verify` treat runs as independent, which holds for
 a fleet (every vehicle has its own parameter error). The runs of *one* vehicle share
 one parameter error eps = p - p_hat (p = [RR, RL, b], covariance C_p), so their
-innovations are correlated. To first order (the exact method, seed eq. 3 extended to
+innovations are correlated. To first order (the exact method, the paper's eq. 3 extended to
 constant parameter errors), the innovation of run i at its fix k is::
 
     e_ik = A_ik eps + w_ik + r_ik

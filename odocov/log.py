@@ -31,7 +31,7 @@ CountArray: TypeAlias = npt.NDArray[np.number[Any]]
 #: The default of ``--max-wheel-speed`` [m/s at the wheel rim]: 10 m/s (36 km/h) is
 #: several times the top speed of industrial AGVs and indoor robots (about 1-2 m/s) and
 #: twice that of fast outdoor platforms (about 5 m/s), and far below what a glitch or a
-#: wrapped counter implies (a 16-bit wrap on the seed's vehicle at 50 Hz: 460 m/s).
+#: wrapped counter implies (a 16-bit wrap on the paper's vehicle at 50 Hz: 460 m/s).
 DEFAULT_MAX_WHEEL_SPEED_MPS = 10.0
 
 

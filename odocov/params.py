@@ -58,7 +58,7 @@ FloatArray = npt.NDArray[np.float64]
 
 #: A standard uncertainty (or an effect's variation) of this fraction of the nominal
 #: value or more is refused. Both propagations are first order in the parameter errors
-#: (seed eq. 3-5); the terms they leave out grow like sigma / p_hat, so at 10 % the
+#: (the paper's eq. 3-5); the terms they leave out grow like sigma / p_hat, so at 10 % the
 #: ellipse no longer describes where the vehicle is, and a 1e300 sigma would pass any
 #: log trivially.
 MAX_RELATIVE_SIGMA = 0.1
@@ -74,9 +74,9 @@ PARAMETER_KEYS = ("right_wheel_radius", "left_wheel_radius", "wheelbase")
 
 
 class ModelForm(enum.Enum):
-    """How the uncorrelated model uncertainty Q_k grows per step (seed eq. 2, 4 and two more)."""
+    """How the uncorrelated model uncertainty Q_k grows per step (paper eq. 2, 4 and two more)."""
 
-    INCREMENT_SQUARED = "increment_squared"  # Q_k = |Phi_k|^2 C_xi (the seed)
+    INCREMENT_SQUARED = "increment_squared"  # Q_k = |Phi_k|^2 C_xi (the paper)
     INCREMENT = "increment"  # Q_k = |Phi_k| C_xi, independent of the control rate
     WHEEL = "wheel"  # Chong & Kleeman: var(s_wheel) = k |s_wheel|
 
@@ -136,7 +136,7 @@ class Effect(_ByValue):
 
     The parameters change linearly with the effect's variable delta (a temperature
     change in K, a load in kg), ``p(delta) = p_hat + variation * delta / max_delta``,
-    and a run sees one delta drawn uniformly from [-max_delta, max_delta] (the seed's
+    and a run sees one delta drawn uniformly from [-max_delta, max_delta] (the paper's
     thermal and load effects, Figs. 8 and 9).
 
     Attributes:
@@ -169,13 +169,13 @@ class Effect(_ByValue):
 
 
 class EffectName(enum.Enum):
-    """A source of parameter error a run may see (``--effects``), seed eq. 6 and 8.
+    """A source of parameter error a run may see (``--effects``), the paper's eq. 6 and 8.
 
     A Monte Carlo run draws each named effect once and adds them up; the propagated
     C_p is the sum of their covariances (:func:`effects_cov`).
     """
 
-    NORMAL = "normal"  # N(0, C_p) of [uncertainty] (seed eq. 6)
+    NORMAL = "normal"  # N(0, C_p) of [uncertainty] (the paper's eq. 6)
     THERMAL = "thermal"  # [thermal]: one uniform temperature change moves RR, RL, b together
     LOAD = "load"  # [load]: one uniform load change moves the radii together
 
@@ -517,7 +517,7 @@ def _model(unc: Mapping[str, Any], source: str) -> ModelUncertainty:
     if "form" not in table:
         _refuse_unknown(table, ["form", *every_key], where, source)
         raise ParamsError(
-            f"{source}: missing key {where}.form (one of {known_forms}; the seed's is"
+            f"{source}: missing key {where}.form (one of {known_forms}; the paper's is"
             " 'increment_squared')"
         )
     try:

@@ -5,7 +5,7 @@ read as counter readings (or the reverse) replay without complaint into a path t
 is nonsense, and a verification then blames the uncertainty. So after a log's wheel
 data have become encoder counts (:func:`odocov.wheels.encoder_counts`), every step is
 held against the fastest a wheel rim can move, v_max (``--max-wheel-speed``, default
-:data:`~odocov.log.DEFAULT_MAX_WHEEL_SPEED_MPS`). With seed eq. 1's wheel travel
+:data:`~odocov.log.DEFAULT_MAX_WHEEL_SPEED_MPS`). With the paper's eq. 1's wheel travel
 s = 2π R n / n0 of n counts, step k may move a wheel by at most
 
     (|n_k| − 1) · 2π R / n0  ≤  v_max · max(Δt_k, median Δt)

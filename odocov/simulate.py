@@ -8,7 +8,7 @@ on an exact arc within each control step, and each step's motion is disturbed
 by model noise of the declared form. The
 encoders report the cumulative wheel angles rounded to whole counts (angle
 times n0 / 2 pi). Reference fixes are the true pose plus the
-seed's reference noise (+-1 mm, +-47 arc-seconds at 2 sigma) at the start, the
+paper's reference noise (+-1 mm, +-47 arc-seconds at 2 sigma) at the start, the
 end and optionally along the path.
 """
 
@@ -27,7 +27,7 @@ from odocov.params import ModelForm, RobotParams
 
 FloatArray = npt.NDArray[np.float64]
 
-#: The seed's reference system: +-1 mm and +-47 arc-seconds at 2 sigma -> sigma x, y, theta.
+#: The paper's reference system: +-1 mm and +-47 arc-seconds at 2 sigma -> sigma x, y, theta.
 SEED_REFERENCE_SIGMA = (0.5e-3, 0.5e-3, math.radians(47.0 / 3600.0) / 2.0)
 
 
@@ -65,7 +65,7 @@ def spin(angle_rad: float) -> Segment:
 
 
 def forward_and_back(length_m: float) -> list[Segment]:
-    """The seed's calibration path: straight out and straight back in reverse."""
+    """The paper's calibration path: straight out and straight back in reverse."""
     return [straight(length_m), straight(-length_m)]
 
 
@@ -235,7 +235,7 @@ def simulate_run(
     dtheta = (s_r - s_l) / b
     noise = np.zeros((n, 3))
     if model_noise and model.form is not ModelForm.WHEEL and not model.is_zero:
-        # X_{k+1} = X_k + Phi_k + xi_k with cov(xi_k) = q_k C_xi (seed eq. 2); a disturbed
+        # X_{k+1} = X_k + Phi_k + xi_k with cov(xi_k) = q_k C_xi (the paper's eq. 2); a disturbed
         # heading increment carries into the following steps. |Phi_k| is the length of the
         # step's own move, the chord of its arc (as the arc scheme of the propagation has it).
         chord0 = ds * np.sinc(dtheta / (2.0 * math.pi))

@@ -1,4 +1,4 @@
-"""Compatibility of the propagated odometry with a reference system (seed sec. IV-V).
+"""Compatibility of the propagated odometry with a reference system (the paper's sec. IV-V).
 
 A run starts at its first reference fix: that fix's pose is X_0 and its
 covariance C_0. At every later fix the odometric pose and covariance C_odo are
@@ -7,14 +7,14 @@ samples) and compared with the fix::
 
     e = fix - odometry                      (heading difference wrapped to (-pi, pi])
     S = C_odo + C_fix                       test covariance
-    d2      = e_xy^T S_xy^-1 e_xy           inside <=> d2 <= chi2_2(p)     (the seed's test)
+    d2      = e_xy^T S_xy^-1 e_xy           inside <=> d2 <= chi2_2(p)     (the paper's test)
     d2_pose = e^T S^-1 e                    inside <=> d2_pose <= chi2_3(p)
 
 For the sigma method the odometric pose is the sigma-point mean (the nominal pose plus
 its mean shift) and C_odo its covariance. A fix may know only some axes
 (:attr:`odocov.log.Fixes.known`): its unknown axes are dropped from its tests -- the x-y
 test keeps the fix's x-y covariance, the full-pose test is not made where the heading is
-unknown, and a fix that does not know both x and y is not compared. The seed's verdict
+unknown, and a fix that does not know both x and y is not compared. The paper's verdict
 on a run is the x-y test at its endpoint (the last compared fix); the other fixes are
 reported too. Over n runs with m endpoints outside, the set passes unless a one-sided
 binomial test rejects "P(outside) <= 1 - p" at alpha; ANEES, the mean endpoint d2, is
@@ -90,7 +90,7 @@ __all__ = [
     "with_same_robot",
 ]
 
-#: Degrees of freedom of the seed's x-y test and of the full-pose test.
+#: Degrees of freedom of the paper's x-y test and of the full-pose test.
 DOF_XY = 2
 DOF_POSE = 3
 
@@ -178,7 +178,7 @@ class FixCheck:
         d2: x-y squared Mahalanobis distance (chi2 with 2 dof).
         d2_pose: full-pose squared Mahalanobis distance (chi2 with 3 dof); None when the
             fix does not know its heading (the full-pose test is not made).
-        inside: d2 <= chi2_2(confidence), the seed's test.
+        inside: d2 <= chi2_2(confidence), the paper's test.
         inside_pose: d2_pose <= chi2_3(confidence); None when not tested.
         confidence: p of the ellipses.
     """
@@ -232,9 +232,9 @@ class FixSeries:
         known: (K, 3) the axes each fix knows (x and y always: a fix that does not know
             both is not compared); all True when omitted.
         sensitivity: (K, 3, 3) A_k = d X_k / d [RR, RL, b] at the fixes (exact and sigma
-            methods; None for the seed's method), for the same-robot test.
+            methods; None for the paper's method), for the same-robot test.
         random_cov: (K, 3, 3) P_k, the part of the covariance not due to the parameters
-            (exact and sigma methods; None for the seed's method).
+            (exact and sigma methods; None for the paper's method).
     """
 
     t_s: FloatArray
@@ -337,7 +337,7 @@ class RunCheck:
 
     @property
     def endpoint(self) -> FixCheck:
-        """The seed's test: the last fix."""
+        """The paper's test: the last fix."""
         return self.fixes.at(-1, self.confidence)
 
     @property
@@ -407,7 +407,7 @@ def check_run(
     sampling: Sampling | None = None,
     start: StartSpec | None = None,
 ) -> RunCheck:
-    """Test a run's propagated uncertainty against its reference fixes (seed sec. V, Figs. 11, 13).
+    """Test a run's propagated uncertainty against its fixes (the paper's sec. V, Figs. 11, 13).
 
     The run starts at its first fix (:func:`odocov.replay.run_start`; ``start`` gives an
     unknown start heading, or another start). Every later fix inside the encoder log
@@ -1045,7 +1045,7 @@ def same_robot_statistics(
         strict: fail as well when any endpoint is outside its own ellipse.
 
     Raises:
-        ValueError: no runs, a run checked with the seed's method, or alpha outside (0, 1).
+        ValueError: no runs, a run checked with the paper's method, or alpha outside (0, 1).
     """
     check_probability("alpha", alpha)
     if not runs:
@@ -1100,7 +1100,7 @@ def with_same_robot(result: VerifyResult, params: RobotParams) -> VerifyResult:
         params: the params they were checked with (C_p of the shared parameter error).
 
     Raises:
-        ValueError: a run was checked with the seed's method.
+        ValueError: a run was checked with the paper's method.
     """
     s = result.statistics
     if s is None:

@@ -3,7 +3,7 @@
 Readers hand out what a log holds, in its own units and without robot parameters:
 encoder counts, wheel angles (``sensor_msgs/JointState`` positions) or, for a log
 without either, the poses its drive controller published (``nav_msgs/Odometry``).
-Propagation works on counts (seed eq. 1); :func:`encoder_counts` makes them:
+Propagation works on counts (the paper's eq. 1); :func:`encoder_counts` makes them:
 
 - counts stay as they are;
 - wheel angles φ [rad] become n = φ n0 / 2π;
@@ -78,7 +78,7 @@ def _track_counts(
 ) -> tuple[FloatArray, FloatArray]:
     """(right, left) counts of each step of an odometry track (N poses, N - 1 steps).
 
-    n = s n0 / (2π R): seed eq. 1's wheel travel sR = 2π RR nR / n0 solved for nR.
+    n = s n0 / (2π R): the paper's eq. 1's wheel travel sR = 2π RR nR / n0 solved for nR.
     """
     n0 = params.counts_per_revolution
     s_right, s_left = wheel_travel_of(pose, params, integration)

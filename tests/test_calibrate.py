@@ -42,7 +42,7 @@ from tests.vehicles import SEED_VEHICLE
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Start headings of the seed's calibration runs ("three initial attitudes").
+#: Start headings of the paper's calibration runs ("three initial attitudes").
 HEADINGS = (0.0, 2.1, 4.2)
 
 
@@ -381,7 +381,7 @@ def test_a_vehicle_off_nominal_is_pulled_towards_the_prior_as_the_posterior_says
 def _model_coverage(
     params: RobotParams, calibrations: int, repeats: int, seed: int
 ) -> tuple[npt.NDArray[np.int_], FloatArray]:
-    """The seed's calibration (forward-and-back runs of 2, 4, 6 and 8 m at three start
+    """The paper's calibration (forward-and-back runs of 2, 4, 6 and 8 m at three start
     headings, ``repeats`` times each) on vehicles drawn from the prior: how often each model
     variance's interval holds the true value, and the estimates."""
     rng = np.random.default_rng(seed)
@@ -411,7 +411,7 @@ def _model_coverage(
     ids=["increment", "wheel"],
 )
 def test_model_variances_are_recovered_within_their_intervals(model: ModelUncertainty) -> None:
-    # 80 calibrations of the seed's 12 runs: each 95 % interval holds the truth in the
+    # 80 calibrations of the paper's 12 runs: each 95 % interval holds the truth in the
     # binomial band. (Profile-likelihood intervals are asymptotic: with 12 runs they held
     # 93.4 % and 93.9 % of 1000 calibrations, with 36 runs 94.2 % and 95.8 % of 600; 1000
     # calibrations of 36 runs with seed 41 lay in the 99.9 % band, in 13 minutes, which is
@@ -429,12 +429,12 @@ def test_model_variances_are_recovered_within_their_intervals(model: ModelUncert
 
 # --- held-out runs ------------------------------------------------------------------------
 
-#: Calibration runs of the held-out test: the seed's forward-and-back runs, UMBmark squares
+#: Calibration runs of the held-out test: the paper's forward-and-back runs, UMBmark squares
 #: both ways and straights.
 CALIBRATION_RUNS = [f"fb:{length}" for length in (2, 4, 6, 8)] + [
     "square:2:cw", "square:2:ccw", "square:2:cw", "square:2:ccw", "straight:4", "straight:4",
 ]  # fmt: skip
-#: The other runs: the seed's 90 degree curve.
+#: The other runs: the paper's 90 degree curve.
 HELD_OUT = "straight:2,arc:1:90,straight:2"
 
 

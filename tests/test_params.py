@@ -150,7 +150,7 @@ def test_a_model_table_needs_its_form(tmp_path: Path) -> None:
     path, message = params_error(tmp_path, text)
     assert message == (
         f"{path}: missing key uncertainty.model.form (one of 'increment_squared', 'increment',"
-        " 'wheel'; the seed's is 'increment_squared')"
+        " 'wheel'; the paper's is 'increment_squared')"
     )
 
 

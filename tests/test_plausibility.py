@@ -27,7 +27,7 @@ from tests.io.test_realdata import HUSKY
 from tests.vehicles import REPO, SEED_VEHICLE
 
 N0 = SEED_VEHICLE.counts_per_revolution
-#: Metres of wheel travel per count of the seed's vehicle (both radii are equal).
+#: Metres of wheel travel per count of the paper's vehicle (both radii are equal).
 M_PER_COUNT = 2 * math.pi * SEED_VEHICLE.right_wheel_radius_m / N0
 LINES = Positions(PositionKind.LINE, first=2)
 

@@ -20,7 +20,7 @@ from odocov.simulate import parse_path, simulate_run
 from odocov.umbmark import SquareRun, square_run, umbmark
 from tests.vehicles import SEED_VEHICLE
 
-#: The seed's vehicle without model noise, so that the squares show the systematic error only.
+#: The paper's vehicle without model noise, so that the squares show the systematic error only.
 QUIET = SEED_VEHICLE.with_uncertainty(model=ModelUncertainty(form=SEED_VEHICLE.model.form))
 
 

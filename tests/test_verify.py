@@ -41,7 +41,7 @@ CHI2_2_95 = 5.991464547107979
 
 @pytest.fixture
 def params() -> RobotParams:
-    """The seed's vehicle (Table I) with a small distance-proportional model term."""
+    """The paper's vehicle (Table I) with a small distance-proportional model term."""
     return SEED_VEHICLE
 
 

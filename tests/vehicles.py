@@ -10,10 +10,10 @@ from odocov.params import RobotParams, load_params
 #: The repository root (tests/ lives directly below it).
 REPO = Path(__file__).resolve().parents[1]
 
-#: The seed's params file that ships with the sample logs.
+#: The paper's params file that ships with the sample logs.
 ROBOT_TOML = REPO / "sample_logs" / "robot.toml"
 
-#: The seed's vehicle (Table I) with a distance-proportional model term.
+#: The paper's vehicle (Table I) with a distance-proportional model term.
 SEED_VEHICLE = load_params(ROBOT_TOML)
 
 

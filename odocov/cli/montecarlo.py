@@ -1,4 +1,4 @@
-"""``odocov montecarlo``: Monte Carlo of a recorded log against its propagations (seed sec. III)."""
+"""``odocov montecarlo``: Monte Carlo of a log against its propagations (the paper's sec. III)."""
 
 from __future__ import annotations
 
@@ -94,7 +94,7 @@ def parse_times(
 @click.option(
     "--envelope",
     is_flag=True,
-    help="Also run the seed's deterministic check: each parameter alone at +-k sigma.",
+    help="Also run the paper's deterministic check: each parameter alone at +-k sigma.",
 )
 @click.option(
     "--k",
@@ -143,14 +143,14 @@ def montecarlo(
 ) -> None:
     """Compare the propagated covariance of LOG with Monte Carlo runs of its counts.
 
-    The seed's verification of its propagation (De Cecco et al. 2007, section III).
+    The paper's verification of its propagation (De Cecco et al. 2007, section III).
 
     Every run draws the parameters once (--effects: normal N(p, C_p), or a uniform
     temperature or load change of the params file's [thermal] / [load]) and
     re-integrates the log's recorded counts with the same --integration as the paper,
     exact and sigma propagations it is compared with. Printed and in --json: the runs'
     mean and covariance at the endpoint (and --at times), each method's relative
-    difference of 2-norms (the seed's eq. 7), Frobenius distance, axis angle,
+    difference of 2-norms (the paper's eq. 7), Frobenius distance, axis angle,
     eigenvalue and sigma ratios, and whether it agrees within sampling error; the
     chi-square normality tests of the runs. The runs start as replay's: at the first
     reference fix (--start-heading gives a heading the fix does not know), else at

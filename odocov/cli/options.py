@@ -299,7 +299,7 @@ check_method_option = click.option(
     default=Method.EXACT.value,
     show_default=True,
     callback=_to_check_method,
-    help="exact: first order with constant parameter errors; paper: the seed's eq. 4-5;"
+    help="exact: first order with constant parameter errors; paper: the paper's eq. 4-5;"
     " sigma: sigma points over the parameter errors; montecarlo: the test from --samples"
     " sampled runs (parameters, start pose and model noise drawn) and its p-value, no"
     " ellipse assumed.",

@@ -1,4 +1,4 @@
-"""Monte Carlo verification of the propagation (seed sec. III, eq. 6 and 8).
+"""Monte Carlo verification of the propagation (the paper's sec. III, eq. 6 and 8).
 
 Each Monte Carlo run draws the parameters once -- normal N(p_hat, C_p), or the thermal
 and load effects of the params file (a uniform temperature or load change moving the

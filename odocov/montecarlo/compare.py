@@ -1,13 +1,13 @@
-"""How a propagated covariance compares with Monte Carlo, and the seed's other checks.
+"""How a propagated covariance compares with Monte Carlo, and the paper's other checks.
 
-- :func:`compare_covariance`: the seed's measure (relative difference of 2-norms of the
+- :func:`compare_covariance`: the paper's measure (relative difference of 2-norms of the
   x-y block and of the 3x3, eq. 7), the relative Frobenius distance, the angle between
   the x-y principal axes, the ratios of their eigenvalues and of the standard deviations,
   and each entry's difference in standard errors of the sample covariance;
 - :func:`normality_test`: Pearson's chi-square goodness of fit of the runs' squared
   Mahalanobis distances against the chi-square distribution they have when the runs are
-  normal (the seed's normality test, sec. III-B);
-- :func:`envelope_check`: the seed's deterministic check (sec. III-A, Figs. 2-3): the
+  normal (the paper's normality test, sec. III-B);
+- :func:`envelope_check`: the paper's deterministic check (sec. III-A, Figs. 2-3): the
   path re-integrated with one parameter at +-k sigma against the k sigma ellipses of the
   nominal path computed with that parameter's uncertainty alone.
 """
@@ -43,7 +43,7 @@ __all__ = [
 #: Family-wise level at which a covariance is said to differ from Monte Carlo by more
 #: than sampling error (over the six distinct entries, Bonferroni).
 SAMPLING_ALPHA = 0.01
-#: Level of the normality test (the seed's 95 % confidence).
+#: Level of the normality test (the paper's 95 % confidence).
 NORMALITY_ALPHA = 0.05
 #: Eigenvalues of the sample correlation matrix below this, relative to the largest,
 #: are a direction the runs do not spread in (e.g. no wheelbase uncertainty).
@@ -91,9 +91,9 @@ class CovarianceComparison:
     """A propagated covariance P against the Monte Carlo sample covariance S at one point.
 
     Attributes:
-        norm2_xy: (|P_xy|_2 - |S_xy|_2) / |S_xy|_2, the seed's measure on the x-y block
+        norm2_xy: (|P_xy|_2 - |S_xy|_2) / |S_xy|_2, the paper's measure on the x-y block
             (signed: negative when P is smaller).
-        norm2: the same on the 3x3 (metres and radians mixed, as in the seed's eq. 7).
+        norm2: the same on the 3x3 (metres and radians mixed, as in the paper's eq. 7).
         frobenius_xy: |P_xy - S_xy|_F / |S_xy|_F.
         frobenius: the same on the 3x3.
         axis_angle_rad: P_xy's major axis minus S_xy's, wrapped to (-pi/2, pi/2].
@@ -296,7 +296,7 @@ def marginal_normality(
 
 @dataclass(frozen=True)
 class Envelope:
-    """The seed's deterministic check (sec. III-A): changed paths against k sigma ellipses.
+    """The paper's deterministic check (sec. III-A): changed paths against k sigma ellipses.
 
     For each parameter j and sign s the counts are re-integrated with p_j = p_hat_j +
     s k sigma_j (the others nominal); the nominal path's covariance with sigma_j alone
@@ -352,12 +352,12 @@ def envelope_check(
     pose0: npt.ArrayLike = (0.0, 0.0, 0.0),
     points: int = 200,
 ) -> Envelope:
-    """The seed's deterministic check of the propagation (sec. III-A, Figs. 2-3).
+    """The paper's deterministic check of the propagation (sec. III-A, Figs. 2-3).
 
     Args:
         n_right, n_left: (N,) counts per step.
         params: nominal parameters and their standard uncertainties.
-        k: the coverage factor (the seed's Figs. use 2).
+        k: the coverage factor (the paper's Figs. use 2).
         integration: the scheme of the re-integration and of both propagations.
         pose0: X_0.
         points: about this many points along the path.

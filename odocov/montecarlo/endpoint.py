@@ -12,7 +12,7 @@ the observed fix y is compared with them without assuming they are normal::
 
 p is the share of runs at least as far from the mean as the fix (counted with the fix
 itself, so that p is never 0 and is uniform under the hypothesis that the fix is one of
-the runs). The test is the x-y one (the seed's) and the full pose's, and so that every
+the runs). The test is the x-y one (the paper's) and the full pose's, and so that every
 report and the set statistics read it as they read an ellipse test, each p is written
 as the d2 that a chi-square variable exceeds with the same probability::
 

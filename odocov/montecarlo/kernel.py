@@ -1,4 +1,4 @@
-"""Re-integrating the same recorded counts with many parameter sets, fast (seed eq. 6).
+"""Re-integrating the same recorded counts with many parameter sets, fast (the paper's eq. 6).
 
 Every Monte Carlo run keeps the log's counts and changes the parameters p_i =
 [RR_i, RL_i, b_i] (and, optionally, its start pose). Dead reckoning each run step by

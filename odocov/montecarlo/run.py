@@ -1,13 +1,13 @@
-"""``odocov montecarlo``: Monte Carlo of a recorded log against its propagations (seed sec. III).
+"""``odocov montecarlo``: Monte Carlo of a log against its propagations (the paper's sec. III).
 
 :func:`montecarlo` draws the runs (:mod:`odocov.montecarlo.sampling`), propagates the
 same counts with the paper, exact and sigma methods in the same integration scheme,
 and compares them (:mod:`odocov.montecarlo.compare`) at the endpoint and at chosen
-times. As in the seed, the runs draw the parameters only -- the model uncertainty and
+times. As in the paper, the runs draw the parameters only -- the model uncertainty and
 the start covariance cannot be verified by simulation (sec. I) and are left out of the
 propagations too -- unless ``model_noise`` asks for both in the runs and in the
 propagations. The result also holds what the figures need: the runs' endpoints, the
-propagation along the run with and without model uncertainty (seed Fig. 10), and, when
+propagation along the run with and without model uncertainty (the paper's Fig. 10), and, when
 asked for, the deterministic envelope check (Figs. 2-3).
 """
 
@@ -53,7 +53,7 @@ COMPARED_METHODS = (Method.PAPER, Method.EXACT, Method.SIGMA)
 #: Points along the run where Monte Carlo is also sampled for the track figure.
 MC_TRACK_POINTS = 16
 #: Runs whose x-y spread is below this fraction of the distance travelled end at one
-#: point up to rounding (a forward-and-back run without model noise, seed sec. IV):
+#: point up to rounding (a forward-and-back run without model noise, the paper's sec. IV):
 #: relative measures against that spread mean nothing.
 NO_SPREAD = 1e-9
 
@@ -103,7 +103,7 @@ class Point:
 
 @dataclass(frozen=True)
 class Track:
-    """The covariance along the run with and without model uncertainty (seed Fig. 10).
+    """The covariance along the run with and without model uncertainty (the paper's Fig. 10).
 
     Attributes:
         method: the method propagated.
@@ -141,7 +141,7 @@ class MonteCarloRun:
             uncertainty unless ``model_noise``).
         points: the endpoint first, then the times asked for.
         declared: the exact method with the declared C_p alone at the endpoint (the
-            seed's "propagation only" ellipse of Figs. 8-9), when effects other than
+            paper's "propagation only" ellipse of Figs. 8-9), when effects other than
             ``normal`` are drawn; else None.
         cloud: (m, 3) the first runs' endpoints minus the nominal one (m <= keep).
         track: the covariance along the run (with ``track_points``), or None.
@@ -217,7 +217,7 @@ def montecarlo(
     threads: int | None = None,
     start: StartSpec | None = None,
 ) -> MonteCarloRun:
-    """Monte Carlo of a log against the paper, exact and sigma propagations (seed sec. III).
+    """Monte Carlo of a log against the paper, exact and sigma propagations (the paper's sec. III).
 
     Args:
         log: the run; it starts as in replay (:func:`odocov.replay.run_start`).

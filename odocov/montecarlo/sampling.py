@@ -1,6 +1,6 @@
 """Monte Carlo runs of a recorded log: what each run draws, and the sample statistics.
 
-Each run draws its parameters once (seed eq. 6 and 8) -- ``normal``: eps ~ N(0, C_p)
+Each run draws its parameters once (the paper's eq. 6 and 8) -- ``normal``: eps ~ N(0, C_p)
 with the declared correlation; ``thermal`` and ``load``: one u uniform in [-1, 1] moving
 the parameters by u v, v their variation at +max_delta -- and re-integrates the same
 recorded counts with the same scheme as the propagation it is compared with
@@ -80,7 +80,7 @@ def draw_parameters(
     count: int,
     rng: np.random.Generator,
 ) -> FloatArray:
-    """[RR, RL, b] of ``count`` runs (seed eq. 6 and 8).
+    """[RR, RL, b] of ``count`` runs (the paper's eq. 6 and 8).
 
     The draws, in this order: for ``normal`` a (count, 3) standard normal z with
     eps = S z (S S^T = C_p); for ``thermal`` and then ``load`` a (count,) u uniform in
@@ -216,7 +216,7 @@ def sample_runs(
     keep: int = KEEP_RUNS,
     threads: int | None = None,
 ) -> Samples:
-    """Re-integrate a run's counts with ``samples`` drawn parameter sets (seed eq. 6, 8).
+    """Re-integrate a run's counts with ``samples`` drawn parameter sets (the paper's eq. 6, 8).
 
     Args:
         n_right, n_left: (N,) counts per step.

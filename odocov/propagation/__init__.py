@@ -1,11 +1,11 @@
-"""Covariance propagation of wheel odometry: the seed's method, the exact method, sigma points.
+"""Covariance propagation of wheel odometry: the paper's method, the exact method, sigma points.
 
 :func:`propagate` is the batch replay over arrays (vectorised, in blocks of
 steps so memory stays bounded); :func:`make_propagator` gives the streaming
 form with a ``step(n_right, n_left)`` method for use on a vehicle. Both give
 the same numbers. Every method integrates each control cycle with one of the
 schemes of :class:`Integration` (:mod:`odocov.propagation.kinematics`): ``arc``
-by default, ``euler`` (the seed's eq. 1) for the seed's own method.
+by default, ``euler`` (the paper's eq. 1) for the paper's own method.
 """
 
 from __future__ import annotations
@@ -57,12 +57,12 @@ class Method(enum.Enum):
     """Propagation method."""
 
     EXACT = "exact"  # first order, constant parameter errors (propagation.exact); default
-    PAPER = "paper"  # the seed's eq. 4-5
+    PAPER = "paper"  # the paper's eq. 4-5
     SIGMA = "sigma"  # sigma points over the parameter errors (propagation.sigma)
 
 
 def default_integration(method: Method) -> Integration:
-    """The scheme a method uses unless told otherwise: ``euler`` for the seed's method
+    """The scheme a method uses unless told otherwise: ``euler`` for the paper's method
     (as published), ``arc`` for the others."""
     return Integration.EULER if method is Method.PAPER else Integration.ARC
 

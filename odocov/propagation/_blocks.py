@@ -121,7 +121,7 @@ class Reckoning:
 
 @dataclass(frozen=True)
 class BlockGeometry:
-    """Per-step kinematics of one block (seed eq. 1 and the scheme), shared by the methods.
+    """Per-step kinematics of one block (the paper's eq. 1 and the scheme), shared by the methods.
 
     Attributes (arrays of shape (n,) unless noted):
         a_r, a_l: wheel rotation of each step [rad].

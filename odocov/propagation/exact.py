@@ -11,7 +11,7 @@ by the heading, the same in every integration scheme)::
 
 G_k comes from the scheme's increment by the chain rule (see
 :mod:`odocov.propagation.kinematics`): its x-y columns are aR B_R, aL B_L and
--(dtheta/b) D, its heading row [aR/b, -aL/b, -dtheta/b] (seed eq. 1 differentiated).
+-(dtheta/b) D, its heading row [aR/b, -aL/b, -dtheta/b] (the paper's eq. 1 differentiated).
 Because e3^T F_k = e3^T, the heading row of A_k is the cumulative wheel rotations
 over b (and the heading change over b), and the x, y rows follow from it, so the
 batch form is a handful of cumulative sums (no loop over steps).

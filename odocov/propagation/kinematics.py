@@ -1,4 +1,4 @@
-"""Differential-drive kinematics (seed eq. 1, with the heading's lost /n0 restored) and
+"""Differential-drive kinematics (the paper's eq. 1, with the heading's lost /n0 restored) and
 the three ways of integrating one control cycle.
 
 Per control cycle k the encoders give signed counts nR_k, nL_k::
@@ -8,7 +8,7 @@ Per control cycle k the encoders give signed counts nR_k, nL_k::
 
 and the pose moves by Phi_k, X_{k+1} = X_k + Phi_k, with one of (``Integration``)::
 
-    euler     Phi = [ds cos d,          ds sin d,          dtheta]   (seed eq. 1)
+    euler     Phi = [ds cos d,          ds sin d,          dtheta]   (the paper's eq. 1)
     midpoint  Phi = [ds cos(d + dt/2),  ds sin(d + dt/2),  dtheta]   (RK2)
     arc       Phi = [c  cos(d + dt/2),  c  sin(d + dt/2),  dtheta],  c = ds sin(dt/2) / (dt/2)
 
@@ -77,7 +77,7 @@ TWO_PI = 2.0 * math.pi
 class Integration(enum.Enum):
     """How one control cycle's wheel travel becomes a pose increment."""
 
-    EULER = "euler"  # along the heading before the step (seed eq. 1)
+    EULER = "euler"  # along the heading before the step (the paper's eq. 1)
     MIDPOINT = "midpoint"  # ds along the heading at mid-step (RK2)
     ARC = "arc"  # the chord of the arc the wheels roll on: exact for constant wheel speeds
 
@@ -291,7 +291,7 @@ def model_noise(
     s_left: Num,
     wheelbase_m: float,
 ) -> tuple[Num | float, Num | float, Num | float, Num | float, Num | float, Num | float]:
-    """Q_k, the model-uncertainty covariance added by one step (the last term of seed eq. 4).
+    """Q_k, the model-uncertainty covariance added by one step (the last term of the paper's eq. 4).
 
     Args:
         model: the form and its variances.
@@ -316,7 +316,7 @@ def model_noise(
             (w_r * b_yr - w_l * b_yl) / wheelbase_m,
             (w_r + w_l) / (wheelbase_m * wheelbase_m),
         )
-    # |Phi_k|^2 = L^2 + dtheta^2, L the scheme's own move (metres and radians mixed: the seed)
+    # |Phi_k|^2 = L^2 + dtheta^2, L the scheme's own move (metres and radians mixed: the paper)
     norm_sq = inc.length * inc.length + dtheta * dtheta
     if model.form is ModelForm.INCREMENT_SQUARED:
         q = norm_sq
@@ -447,7 +447,7 @@ def dead_reckon(
 ) -> FloatArray:
     """Poses of the same counts dead-reckoned with many parameter sets, at chosen steps.
 
-    The Monte Carlo kernel (seed eq. 6) and the sigma points' re-integration: each row of
+    The Monte Carlo kernel (the paper's eq. 6) and the sigma points' re-integration: each row of
     ``parameters`` is one [RR, RL, b]. Work is split into blocks of about
     ``max_elements`` (parameter sets x steps) so memory stays bounded.
 
@@ -508,7 +508,7 @@ def integrate(
         nominal: [RR, RL, b] in metres.
         counts_per_revolution: n0.
         pose0: X_0 = [x, y, theta].
-        integration: the scheme of each step (``euler`` is seed eq. 1).
+        integration: the scheme of each step (``euler`` is the paper's eq. 1).
 
     Returns:
         (N+1, 3) poses [x, y, theta], theta unwrapped.
@@ -532,7 +532,7 @@ def endpoints(
 ) -> FloatArray:
     """End poses of the same recorded counts re-integrated with many parameter sets.
 
-    The Monte Carlo kernel (seed eq. 6): :func:`dead_reckon` at the last step.
+    The Monte Carlo kernel (the paper's eq. 6): :func:`dead_reckon` at the last step.
 
     Returns:
         (M, 3) end poses [x, y, theta].

@@ -1,4 +1,4 @@
-"""The seed's propagation (De Cecco, Baglivo & Angrilli 2007, eq. 2-5): the "paper" method.
+"""The paper's propagation (De Cecco, Baglivo & Angrilli 2007, eq. 2-5): the "paper" method.
 
 Influence vector w_k = [RR, RL, b, theta_k], C_w = diag(sRR^2, sRL^2, sb^2, s_theta_k^2)
 with s_theta_k^2 = C_k[2,2], S_w = diag(sRR, sRL, sb, s_theta_k), J_k = d Phi_k / d w_k::
@@ -8,7 +8,7 @@ with s_theta_k^2 = C_k[2,2], S_w = diag(sRR, sRL, sb, s_theta_k), J_k = d Phi_k 
 
 The first three columns of J_k are G_k = d Phi_k / d p of the integration scheme
 (:mod:`odocov.propagation.exact`), the last is d Phi_k / d theta = [-dy, dx, 0].
-With the seed's own ``euler`` step the b column of the x-y rows is zero, as printed.
+With the paper's own ``euler`` step the b column of the x-y rows is zero, as printed.
 
 With M_k = J_k S_wk, J C_w J^T = M M^T, so eq. 4 telescopes to the identity
 C_k = C_0 + I_k I_k^T + sum_{i<k} Q_i. Since J[2,3] = 0 the heading row of I
@@ -16,7 +16,7 @@ is a cumulative sum, which gives s_theta_k for every step first; the batch form
 below uses that identity (no loop over steps). :class:`PaperPropagator` runs
 eq. 4-5 literally, one step at a time; tests show both agree to 1e-12.
 
-The seed uses standard uncertainties only: a correlation matrix in the params
+The paper uses standard uncertainties only: a correlation matrix in the params
 is not part of this method (the exact method uses it).
 """
 
@@ -41,7 +41,7 @@ _UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 @dataclass(frozen=True)
 class PaperState:
-    """State of the seed's recursion after some steps.
+    """State of the paper's recursion after some steps.
 
     Attributes:
         reckoning: the dead reckoning (pose, counts since the start, start heading).
@@ -63,14 +63,14 @@ def paper_chunk(
     integration: Integration,
     want: npt.NDArray[np.intp],
 ) -> tuple[PaperState, FloatArray, FloatArray]:
-    """Advance the seed's recursion over one block of steps.
+    """Advance the paper's recursion over one block of steps.
 
     Args:
         state: the state before the block.
         cov0: (3, 3) C_0, the covariance at the start of the run.
         n_right, n_left: (n,) counts of the block's steps.
         params: nominal parameters, standard uncertainties and model uncertainty.
-        integration: the scheme of each step (the seed's is ``euler``).
+        integration: the scheme of each step (the paper's is ``euler``).
         want: (K,) indices j in 0..n-1: poses and C after step j are returned.
 
     Returns:
@@ -152,13 +152,13 @@ def paper_chunk(
 
 
 class PaperPropagator(StreamingPropagator):
-    """The seed's eq. 4-5 literally, one step at a time: constant work per step.
+    """The paper's eq. 4-5 literally, one step at a time: constant work per step.
 
     Args:
         params: nominal parameters and their standard uncertainties.
         pose0: X_0 = [x, y, theta].
         cov0: (3, 3) C_0 (default zero).
-        integration: the scheme of each step (default ``euler``, the seed's eq. 1).
+        integration: the scheme of each step (default ``euler``, the paper's eq. 1).
 
     Example:
         >>> prop = PaperPropagator(params)

@@ -49,7 +49,7 @@ _MODEL_LABELS = {
 #: Captions of the figures of ``--report DIR``, by file stem.
 FIGURE_TITLES = {
     "d2": "Endpoint d² of each calibration run with the input and with the calibrated params",
-    "endpoints_before": "Endpoint innovations with the input params (seed Figs. 11, 13)",
+    "endpoints_before": "Endpoint innovations with the input params (the paper's Figs. 11, 13)",
     "endpoints_after": "Endpoint innovations with the calibrated params (in-sample)",
     "profile": "Profile likelihood of the model variances, with their intervals",
     "umbmark": "UMBmark: return errors of the squares driven each way (Borenstein & Feng 1996)",

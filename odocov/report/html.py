@@ -32,8 +32,8 @@ __all__ = ["FIGURE_TITLES", "draw_figures", "figure_section", "html_report", "re
 
 #: Captions of the figures, by the names the CLI gives them.
 FIGURE_TITLES = {
-    "path": "Odometric path with confidence ellipses along it (seed Fig. 12)",
-    "endpoints": "Endpoint innovations of all runs against their ellipses (seed Figs. 11, 13)",
+    "path": "Odometric path with confidence ellipses along it (the paper's Fig. 12)",
+    "endpoints": "Endpoint innovations of all runs against their ellipses (paper Figs. 11, 13)",
     "d2": "Endpoint d² of all runs against the χ² distribution with 2 degrees of freedom",
 }
 
@@ -223,7 +223,7 @@ def html_report(
         parts.append(
             "<p>A run is inside when its endpoint innovation e = fix − odometry satisfies"
             f" d² = eᵀ (C_odo + C_fix)⁻¹ e ≤ χ²₂({s.confidence:g}) = {s.threshold:.3f}"
-            " in x–y (the seed's test). The set fails when a one-sided binomial test rejects"
+            " in x–y (the paper's test). The set fails when a one-sided binomial test rejects"
             f" “at most {percent(1 - s.confidence)} outside” at α = {s.alpha:g}. ANEES is the"
             " mean endpoint d²; below its lower bound the declared uncertainty is too large"
             " (conservative), above its upper bound too small (overconfident).</p>"

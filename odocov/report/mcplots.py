@@ -1,12 +1,12 @@
 """Figures of ``odocov montecarlo``, rendered with matplotlib's Agg canvas to PNG bytes.
 
 - :func:`cloud_png`: the runs' endpoints with the 95 % ellipses of the propagations and
-  of the runs themselves, in the x-y, x-theta and y-theta planes (seed Figs. 5 and 7;
+  of the runs themselves, in the x-y, x-theta and y-theta planes (the paper's Figs. 5 and 7;
   with thermal or load effects, Figs. 8 and 9 with the declared C_p's ellipse);
 - :func:`track_png`: the covariance along the run with and without model uncertainty
-  (seed Fig. 10), with the runs' covariance at points along it;
+  (the paper's Fig. 10), with the runs' covariance at points along it;
 - :func:`envelope_png`: the paths with one parameter at +-k sigma against the k sigma
-  ellipses of the nominal path (seed Figs. 2-3);
+  ellipses of the nominal path (the paper's Figs. 2-3);
 - :func:`montecarlo_figures`: all of them for a run, by file name.
 
 matplotlib is imported inside the functions, as in :mod:`odocov.report.plots`, whose
@@ -46,7 +46,7 @@ STYLES: dict[str, tuple[str, str, float, int]] = {
 }
 #: How the legends name the propagations.
 _METHOD_NAMES = {
-    Method.PAPER: "paper method (seed eq. 4-5)",
+    Method.PAPER: "paper method (the paper's eq. 4-5)",
     Method.EXACT: "exact method (first order)",
     Method.SIGMA: "sigma points",
 }
@@ -92,12 +92,12 @@ def _view(cloud: FloatArray, fitted: FloatArray, equal: bool) -> tuple[FloatArra
 
 
 def cloud_png(run: MonteCarloRun, *, dpi: int = 120) -> bytes:
-    """The runs' endpoints against the propagated 95 % ellipses (seed Figs. 5, 7, 8, 9).
+    """The runs' endpoints against the propagated 95 % ellipses (the paper's Figs. 5, 7, 8, 9).
 
     Positions are shown relative to the dead-reckoned endpoint (nominal parameters) in
     millimetres, headings in degrees; each ellipse is centred on its own mean (the
     first-order methods on the nominal pose, the runs and the sigma points on theirs).
-    The x-theta and y-theta planes show the seed's finding that the paper method
+    The x-theta and y-theta planes show the paper's finding that the paper method
     misses the correlation of the heading with the position.
     """
     from matplotlib.collections import PathCollection
@@ -223,7 +223,7 @@ def _semi_axes(covs: FloatArray) -> FloatArray:
 def _legs(xy: FloatArray) -> list[tuple[int, int, str]]:
     """The run cut at its point farthest from the start: (first, last, name) of each leg.
 
-    A forward-and-back run (the seed's Fig. 10) retraces its way out, so the two legs are
+    A forward-and-back run (the paper's Fig. 10) retraces its way out, so the two legs are
     drawn apart; a run that ends farthest from its start is one leg.
     """
     far = int(np.argmax(np.hypot(xy[:, 0] - xy[0, 0], xy[:, 1] - xy[0, 1])))
@@ -233,7 +233,7 @@ def _legs(xy: FloatArray) -> list[tuple[int, int, str]]:
 
 
 def track_png(run: MonteCarloRun, *, ellipses: int = 8, dpi: int = 120) -> bytes:
-    """The 95 % ellipses along the run with and without model uncertainty (seed Fig. 10).
+    """The 95 % ellipses along the run with and without model uncertainty (the paper's Fig. 10).
 
     Top rows: the path with its ellipses (all magnified by one round factor), without
     and with the model uncertainty C_xi (and the start covariance C_0); a run that comes
@@ -338,14 +338,14 @@ def track_png(run: MonteCarloRun, *, ellipses: int = 8, dpi: int = 120) -> bytes
     )  # below the axes: it hides no curve
     fig.suptitle(
         f"{_title_name(run.source)}: {percent(CONFIDENCE)} ellipses of the {track.method.value}"
-        f" method along the run ({run.integration.value} integration; seed Fig. 10)",
+        f" method along the run ({run.integration.value} integration; the paper's Fig. 10)",
         fontsize="large",
     )
     return _png(fig, dpi)
 
 
 def envelope_png(run: MonteCarloRun, *, ellipses: int = 16, dpi: int = 120) -> bytes:
-    """Paths with one parameter at +-k sigma against the k sigma ellipses (seed Figs. 2-3).
+    """Paths with one parameter at +-k sigma against the k sigma ellipses (the paper's Figs. 2-3).
 
     One panel per parameter: the nominal path, the two changed paths and the k sigma
     ellipses of the nominal path computed with that parameter's uncertainty alone, by
@@ -429,7 +429,7 @@ def envelope_png(run: MonteCarloRun, *, ellipses: int = 16, dpi: int = 120) -> b
     fig.suptitle(
         f"{_title_name(run.source)}: each parameter alone at ±{k:g}σ against the {k:g}σ ellipses"
         f" of the nominal path ({env.integration.value} integration)\n√d²/k = 1: the"
-        " re-integrated path touches the ellipses (it is their envelope, seed Figs. 2-3)",
+        " re-integrated path touches the ellipses (it is their envelope, the paper's Figs. 2-3)",
         fontsize="large",
     )
     return _png(fig, dpi)

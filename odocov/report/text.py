@@ -256,7 +256,7 @@ def same_robot_lines(same: SameRobot) -> list[str]:
 
 
 def pose_line(result: VerifyResult) -> str:
-    """The full-pose tests of the endpoints (chi2_3), beside the seed's x-y verdict.
+    """The full-pose tests of the endpoints (chi2_3), beside the paper's x-y verdict.
 
     Example: ``full pose: 190 of 200 inside their 95 % ellipsoid (binomial p = 0.56)``, the
     p-value of the same one-sided test as the x-y verdict's, over the endpoints whose fix
@@ -592,7 +592,7 @@ def info_summary(doc: Mapping[str, Any]) -> str:
 
 #: The comparison lines of :func:`montecarlo_summary`: label, comparison key, format.
 _MC_ROWS = (
-    ("2-norm x-y (seed eq. 7)", "norm2_xy", "signed"),
+    ("2-norm x-y (paper eq. 7)", "norm2_xy", "signed"),
     ("2-norm 3x3", "norm2", "signed"),
     ("Frobenius x-y", "frobenius_xy", "percent"),
     ("Frobenius 3x3", "frobenius", "percent"),
@@ -754,7 +754,7 @@ def montecarlo_notes(
     notes = []
     if not model_noise:
         notes.append(
-            "the runs draw the parameters only, as the seed's Monte Carlo: the model"
+            "the runs draw the parameters only, as the paper's Monte Carlo: the model"
             " uncertainty (C_xi) and the start covariance are left out of the runs and of the"
             " propagations (--model-noise draws them)"
         )
@@ -762,7 +762,7 @@ def montecarlo_notes(
         notes.append(
             f"effects {', '.join(effects)}: the propagations take the effects' covariance as a"
             " correlated C_p (the paper method only its standard uncertainties); the declared"
-            " C_p alone is under 'declared' in the JSON (the seed's propagation-only ellipse)"
+            " C_p alone is under 'declared' in the JSON (the paper's propagation-only ellipse)"
         )
     return notes
 

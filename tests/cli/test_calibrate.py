@@ -1,7 +1,7 @@
 """``odocov calibrate`` and ``odocov verify --same-robot`` through click's CliRunner.
 
 Runs of one vehicle are written by ``odocov simulate`` from a params file whose nominal
-values are the vehicle's truth (``--fixed-params``), and calibrated against the seed's
+values are the vehicle's truth (``--fixed-params``), and calibrated against the paper's
 params: the params file written, its round trip through replay and verify, the JSON
 summary, the report directory, what is kept of the input, and the refusals.
 """
@@ -25,7 +25,7 @@ from tests.vehicles import ROBOT_TOML, SEED_VEHICLE
 
 #: The vehicle: 1 sigma off in each radius, 2 sigma in the wheelbase.
 TRUTH = SEED_VEHICLE.nominal + SEED_VEHICLE.sigma * np.array([1.0, -1.0, 2.0])
-#: The calibration drives: the seed's forward-and-back runs, UMBmark squares, straights.
+#: The calibration drives: the paper's forward-and-back runs, UMBmark squares, straights.
 DRIVES = ("fb:2", "fb:4", "fb:6", "fb:8", "square:2:cw", "square:2:ccw", "straight:4")
 
 

@@ -44,7 +44,7 @@ def test_the_fixed_keys_and_the_comparison(tmp_path: Path) -> None:
         )
     assert doc["method"] == "exact" and doc["integration"] == "arc"
     assert doc["effects"] == ["normal"] and doc["model_noise"] is False
-    # the seed's finding on the 90 degree curve, and the exact method within sampling error
+    # the paper's finding on the 90 degree curve, and the exact method within sampling error
     assert abs(doc["comparison"]["paper"]["norm2_xy"]) < 0.05
     assert doc["comparison"]["paper"]["norm2"] < -0.10
     assert doc["comparison"]["exact"]["within_sampling_error"] is True
@@ -57,7 +57,7 @@ def test_the_printed_comparison(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     out = result.output
     assert "2000 runs (seed 1)" in out and "euler integration like every propagation" in out
-    assert "2-norm x-y (seed eq. 7)" in out and "at           t = 9.000 s" in out
+    assert "2-norm x-y (paper eq. 7)" in out and "at           t = 9.000 s" in out
     assert "normality    x-y p = " in out
 
 

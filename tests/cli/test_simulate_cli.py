@@ -10,7 +10,7 @@ from click.testing import CliRunner
 from odocov.cli.main import cli
 from odocov.io import read_log
 
-#: The seed's vehicle as shipped with the sample logs.
+#: The paper's vehicle as shipped with the sample logs.
 SAMPLE_PARAMS = Path(__file__).resolve().parents[2] / "sample_logs" / "robot.toml"
 
 

@@ -68,7 +68,7 @@ def json_of(tmp_path: Path, *args: object, code: int = 0) -> dict[str, Any]:
 
 @pytest.fixture
 def curve(tmp_path: Path) -> Path:
-    """A simulated 90 deg curve of the seed's vehicle with fixes at the start and the end."""
+    """A simulated 90 deg curve of the paper's vehicle with fixes at the start and the end."""
     log = tmp_path / "curve"
     result = run("simulate", log, "--params", ROBOT_TOML, "--path", "straight:1,arc:1:90",
                  "--seed", 3, "--rate", 10)  # fmt: skip

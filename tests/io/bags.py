@@ -1,6 +1,6 @@
 """Bags built in tmp_path with the rosbags writers, small synthetic runs, and test helpers.
 
-The test vehicle is the seed's (``sample_logs/robot.toml``, :data:`tests.vehicles.SEED_VEHICLE`).
+The test vehicle is the paper's (``sample_logs/robot.toml``, :data:`tests.vehicles.SEED_VEHICLE`).
 """
 
 from __future__ import annotations

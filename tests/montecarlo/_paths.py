@@ -9,7 +9,7 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 
-#: [RR, RL, b] of the seed's vehicle (Table I) and its encoders' n0.
+#: [RR, RL, b] of the paper's vehicle (Table I) and its encoders' n0.
 NOMINAL = np.array([0.0898, 0.0898, 0.7543])
 N0 = 4000.0
 

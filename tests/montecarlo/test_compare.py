@@ -143,7 +143,7 @@ def test_envelope_exact_method_is_tangent_for_every_parameter(
 
 
 def test_envelope_paper_method_in_the_seed_scheme(curve: tuple[np.ndarray, np.ndarray]) -> None:
-    # The seed's method (Euler) gets the wheelbase right but puts a radius' changed path
+    # The paper's method (Euler) gets the wheelbase right but puts a radius' changed path
     # at d2 of about 2 k^2: it treats the radius' direct and heading effects as uncorrelated.
     params = SEED_VEHICLE.with_uncertainty(model=ModelUncertainty())
     env = envelope_check(*curve, params, k=2.0, integration=Integration.EULER)

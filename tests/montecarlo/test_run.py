@@ -1,4 +1,4 @@
-"""The seed's findings (sec. III-B, eq. 7, Figs. 4-10) as tests of ``montecarlo``."""
+"""The paper's findings (sec. III-B, eq. 7, Figs. 4-10) as tests of ``montecarlo``."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from tests.vehicles import SEED_VEHICLE
 
 FloatArray = npt.NDArray[np.float64]
 
-#: The seed's vehicle without model uncertainty (its Monte Carlo leaves that out).
+#: The paper's vehicle without model uncertainty (its Monte Carlo leaves that out).
 SEED = SEED_VEHICLE.with_uncertainty(model=ModelUncertainty())
 SAMPLES = 20_000
 
@@ -56,7 +56,7 @@ def test_seed_eq7_on_the_90_degree_curve(scheme: Integration) -> None:
     assert exact.within_sampling_error
     assert abs(exact.norm2_xy) < 5 * math.sqrt(2.0 / SAMPLES)  # a relative error of S
     assert run.integration is scheme and run.samples == SAMPLES
-    # the runs are normal in x-y (the seed's chi-square test)
+    # the runs are normal in x-y (the paper's chi-square test)
     assert end.normality_xy.p_value > 0.001
 
 

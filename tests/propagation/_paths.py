@@ -31,7 +31,7 @@ def counts_for(
     return np.concatenate(right), np.concatenate(left)
 
 
-#: The seed's "90 degree curve" experiment: 2 m straight, 90 deg arc of 1 m radius, 2 m straight.
+#: The paper's "90 degree curve" experiment: 2 m straight, 90 deg arc of 1 m radius, 2 m straight.
 CURVE_90 = [(2.0, 0.0), (math.pi / 2, math.pi / 2), (2.0, 0.0)]
 #: A bare 90 degree arc of 1 m radius.
 ARC_90 = [(math.pi / 2, math.pi / 2)]

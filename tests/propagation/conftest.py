@@ -14,5 +14,5 @@ FloatArray = npt.NDArray[np.float64]
 
 @pytest.fixture
 def seed_params() -> RobotParams:
-    """The seed's Table I: RR = RL = 89.8 mm (sigma 0.2 mm), b = 754.3 mm (sigma 0.5 mm)."""
+    """The paper's Table I: RR = RL = 89.8 mm (sigma 0.2 mm), b = 754.3 mm (sigma 0.5 mm)."""
     return SEED_VEHICLE.with_uncertainty(model=ModelUncertainty())  # no model term

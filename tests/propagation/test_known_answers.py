@@ -17,7 +17,7 @@ FIRST_ORDER = (Method.EXACT, Method.PAPER)
 
 
 def test_one_straight_revolution_by_hand(seed_params: RobotParams) -> None:
-    # nR = nL = n0: each wheel turns once, a_R = a_L = 2 pi, heading 0; seed eq. 1 (Euler):
+    # nR = nL = n0: each wheel turns once, a_R = a_L = 2 pi, heading 0; the paper's eq. 1 (Euler):
     # G = [[pi, pi, 0], [0, 0, 0], [2pi/b, -2pi/b, 0]]  ->  C_1 = G diag(s^2) G^T.
     p = seed_params
     n0, b, r = p.counts_per_revolution, p.wheelbase_m, p.right_wheel_radius_m
@@ -70,7 +70,7 @@ def test_two_straight_revolutions_by_hand(seed_params: RobotParams) -> None:
     exact = propagate([n0, n0], [n0, n0], p, method=Method.EXACT, integration=euler).cov[0]
     paper = propagate([n0, n0], [n0, n0], p, method=Method.PAPER, integration=euler).cov[0]
     # y-theta: exact correlates them (A_y = dx G_t, A_t = 2 G_t); the paper method's
-    # theta column has no heading entry, so its y-theta term is zero (seed eq. 7).
+    # theta column has no heading entry, so its y-theta term is zero (the paper's eq. 7).
     assert exact[1, 2] == pytest.approx(2 * dx * (2 * PI / b) ** 2 * var, rel=1e-14)
     assert paper[1, 2] == pytest.approx(0.0, abs=1e-15 * paper[1, 1])
 

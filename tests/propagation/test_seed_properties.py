@@ -1,4 +1,4 @@
-"""The properties the seed states (sec. III-IV) and the weaknesses of its method."""
+"""The properties the paper states (sec. III-IV) and the weaknesses of its method."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ def test_forward_and_back_returns_to_start(
     # Seed sec. IV: with C_xi = 0 a straight forward-backward run brings C back to C_0.
     # With a step along the mid-step heading (midpoint, arc) the first-order and sigma
     # methods do so exactly: the way back retraces the way out. Seed eq. 1 (Euler), and
-    # the seed's recursion in any scheme, keep a residue in the y terms: the y error keeps
+    # the paper's recursion in any scheme, keep a residue in the y terms: the y error keeps
     # O(1/steps) of its peak, its variance O(1/steps^2), vanishing as the step shrinks
     # (Monte Carlo on the same counts shows the same residue). x, theta and x-theta
     # return exactly to first order.
@@ -170,7 +170,7 @@ def test_seed_eq7_finding_and_exact_agreement_with_monte_carlo(seed_params: Robo
 def test_exact_with_correlated_parameters_matches_monte_carlo(
     seed_params: RobotParams, r: list[list[float]]
 ) -> None:
-    # Load and temperature correlate the radii (seed sec. III); the exact method takes C_p whole.
+    # Load and temperature correlate the radii (the paper's sec. III); exact takes C_p whole.
     p = seed_params.with_uncertainty(correlation=r)
     nr, nl = counts_for(p, [(2.0, 0.0), (math.pi, -math.pi), (1.0, 0.0)], 200)
     samples = 50_000

@@ -25,7 +25,7 @@ from tests.propagation._paths import CURVE_90, counts_for
 
 FloatArray = npt.NDArray[np.float64]
 
-#: The seed's 2 m square with a quarter spin at each corner (counter-clockwise).
+#: The paper's 2 m square with a quarter spin at each corner (counter-clockwise).
 SQUARE = [(2.0, 0.0), (0.0, math.pi / 2)] * 4
 
 
