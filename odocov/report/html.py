@@ -89,10 +89,10 @@ def figure_section(
 
 
 def draw_figures(
-    drawers: Mapping[str, Callable[[], bytes]],
+    drawers: Mapping[str, Callable[[], bytes]], *, debug: bool = False
 ) -> tuple[dict[str, bytes], list[str]]:
     """Draw each figure (PNG bytes, by file stem); one that cannot be drawn is left out
-    with a line saying why, rather than costing the report.
+    with a line saying why, rather than costing the report (``debug`` raises instead).
 
     Returns:
         The figures drawn, in the order given, and one line for each that was not.
@@ -103,6 +103,8 @@ def draw_figures(
         try:
             figures[name] = draw()
         except Exception as err:  # a figure must not cost the report
+            if debug:
+                raise
             text = " ".join(str(err).split())
             problems.append(
                 f"{name}.png: the figure could not be drawn ({type(err).__name__}: {text});"

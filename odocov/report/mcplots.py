@@ -27,6 +27,7 @@ from odocov.ellipse import confidence_ellipse
 from odocov.montecarlo import MonteCarloRun
 from odocov.montecarlo.compare import ENVELOPE_METHODS
 from odocov.propagation import Method
+from odocov.report.html import draw_figures
 from odocov.report.plots import _ellipse_points, _figure, _nice_factor, _png
 from odocov.report.text import percent, printable
 
@@ -448,22 +449,10 @@ def montecarlo_figures(
     it has the envelope check. A figure that cannot be drawn is left out rather than
     costing the others (``debug`` raises instead).
     """
-    drawers: dict[str, Callable[[], bytes]] = {"cloud.png": lambda: cloud_png(run)}
+    drawers: dict[str, Callable[[], bytes]] = {"cloud": lambda: cloud_png(run)}
     if run.track is not None:
-        drawers["track.png"] = lambda: track_png(run)
+        drawers["track"] = lambda: track_png(run)
     if run.envelope is not None:
-        drawers["envelope.png"] = lambda: envelope_png(run)
-    figures: dict[str, bytes] = {}
-    problems: list[str] = []
-    for name, draw in drawers.items():
-        try:
-            figures[name] = draw()
-        except Exception as err:  # a figure must not cost the report
-            if debug:
-                raise
-            text = " ".join(str(err).split())
-            problems.append(
-                f"{name}: the figure could not be drawn ({type(err).__name__}: {text}); rerun"
-                " with --debug for the traceback and please report it"
-            )
-    return figures, problems
+        drawers["envelope"] = lambda: envelope_png(run)
+    figures, problems = draw_figures(drawers, debug=debug)
+    return {f"{stem}.png": png for stem, png in figures.items()}, problems
