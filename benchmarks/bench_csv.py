@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _results import add_output_options, output_path, write_results
 
 REPO = Path(__file__).resolve().parents[1]
 SHORT_LOG = REPO / "sample_logs" / "curve_90"
@@ -224,8 +225,7 @@ def main() -> None:
     parser.add_argument("--rows", type=int, default=10_000_000, help="rows of the long log")
     parser.add_argument("--repeat", type=int, default=200, help="runs of the short-log figure")
     parser.add_argument("--repeat-process", type=int, default=5, help="fresh processes a figure")
-    parser.add_argument("--write", action="store_true", help=f"write the figures to {RESULTS}")
-    parser.add_argument("--json", type=Path, help="write the figures to this file")
+    add_output_options(parser, RESULTS)
     parser.add_argument("--worker", nargs=2, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
@@ -244,11 +244,7 @@ def main() -> None:
         report["long_log"] = long_log(Path(tmp), args.rows, args.repeat_process)
     report["load_after"] = load()
     print(f"load average before: {report['load_before']}; after: {report['load_after']}")
-    target = args.json or (RESULTS if args.write else None)
-    if target is not None:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-        print(f"figures written to {target}")
+    write_results(output_path(args, RESULTS), report)
 
 
 if __name__ == "__main__":

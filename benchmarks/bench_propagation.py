@@ -17,7 +17,6 @@ Run:  python benchmarks/bench_propagation.py [--steps 1000000] [--write | --json
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
@@ -27,6 +26,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from _results import add_output_options, output_path, write_results
 
 from odocov.params import ModelForm, ModelUncertainty, RobotParams
 from odocov.propagation import Integration, Method, default_integration, make_propagator, propagate
@@ -112,8 +112,7 @@ def main() -> None:
     parser.add_argument("--stream-steps", type=int, default=50_000)
     parser.add_argument("--baseline-steps", type=int, default=100_000)
     parser.add_argument("--repeats", type=int, default=5, help="runs of each figure (median)")
-    parser.add_argument("--write", action="store_true", help=f"write the figures to {RESULTS}")
-    parser.add_argument("--json", type=Path, help="write the figures here")
+    add_output_options(parser, RESULTS)
     args = parser.parse_args()
 
     rng = np.random.default_rng(0)
@@ -188,11 +187,7 @@ def main() -> None:
     results["baseline_loop"] = t_naive
     results["baseline_batch"] = t_batch
     results["batch_over_loop"] = ratio
-    target = args.json or (RESULTS if args.write else None)
-    if target is not None:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_text(json.dumps(results, indent=2) + "\n")
-        print(f"figures written to {target}")
+    write_results(output_path(args, RESULTS), results)
 
 
 if __name__ == "__main__":

@@ -49,6 +49,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _results import write_results
 
 from odocov.params import load_params
 
@@ -443,10 +444,7 @@ def main() -> None:
                   + ", ".join(f"{k} {v:.2f} s" for k, v in raw.items()))  # fmt: skip
     report["loadavg_after"] = loadavg()
     print(f"  load average before {report['loadavg_before']}, after {report['loadavg_after']}")
-    if target is not None:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-        print(f"  figures written to {target}")
+    write_results(target, report, indent="  ")
 
 
 if __name__ == "__main__":

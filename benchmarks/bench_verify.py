@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import os
 import platform
 import resource
@@ -33,6 +32,8 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from _results import add_output_options, output_path, write_results
 
 ROBOT = Path(__file__).resolve().parents[1] / "sample_logs" / "robot.toml"
 ODOCOV = [sys.executable, "-m", "odocov"]
@@ -133,8 +134,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--load", type=int, default=0, help="busy processes for a second pass")
     parser.add_argument("--batches", action="store_true", help="also sweep the batch size")
-    parser.add_argument("--write", action="store_true", help=f"write the figures to {RESULTS}")
-    parser.add_argument("--json", type=Path, help="write the figures to this file")
+    add_output_options(parser, RESULTS)
     args = parser.parse_args()
 
     results: dict[str, Any] = {
@@ -166,11 +166,7 @@ def main() -> None:
         results["help"] = helped
         if args.batches:
             _batches(logs, args.repeats, results)
-    target = args.json or (RESULTS if args.write else None)
-    if target is not None:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_text(json.dumps(results, indent=2) + "\n")
-        print(f"figures written to {target}")
+    write_results(output_path(args, RESULTS), results)
 
 
 if __name__ == "__main__":

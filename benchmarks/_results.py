@@ -1,0 +1,34 @@
+"""Where a benchmark's figures go: printed always, written only when asked.
+
+``--write`` writes them to the script's file in ``benchmarks/results/`` (what
+``table.py`` reads), ``--json PATH`` to a file of your choice; without either nothing
+tracked is overwritten.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+
+def add_output_options(parser: argparse.ArgumentParser, default: Path) -> None:
+    """Add ``--write`` (to ``default``) and ``--json PATH`` to a benchmark's parser."""
+    parser.add_argument("--write", action="store_true", help=f"write the figures to {default}")
+    parser.add_argument("--json", type=Path, help="write the figures to this file")
+
+
+def output_path(args: argparse.Namespace, default: Path) -> Path | None:
+    """The file the figures go to, or None (print only)."""
+    target: Path | None = args.json or (default if args.write else None)
+    return target
+
+
+def write_results(target: Path | None, results: Any, indent: str = "") -> None:
+    """Write the figures as JSON to ``target`` (nothing when None) and say where."""
+    if target is None:
+        return
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    print(f"{indent}figures written to {target}")
