@@ -66,6 +66,20 @@ def _logs(
     ]  # fmt: skip
 
 
+def _logs_at_random_headings(
+    params: RobotParams, rng: np.random.Generator, specs: list[str], truth: npt.ArrayLike
+) -> list[Log]:
+    """One vehicle (true [RR, RL, b] = ``truth``) driving every path, each from a start
+    heading drawn uniformly (before the run's own draws)."""
+    return [
+        simulate_run(
+            parse_path(spec), params, rng, rate_hz=10.0, true_parameters=truth,
+            start_pose=(0.0, 0.0, rng.uniform(0.0, 2.0 * math.pi)),
+        ).log
+        for spec in specs
+    ]  # fmt: skip
+
+
 # --- known answers -------------------------------------------------------------------------
 
 
@@ -317,13 +331,7 @@ def _kinematics_over_vehicles(vehicles: int, seed: int) -> tuple[FloatArray, Flo
     d2, z = [], []
     for _ in range(vehicles):
         truth = rng.multivariate_normal(params.nominal, params.cov_params)
-        logs = [
-            simulate_run(
-                parse_path(spec), params, rng, rate_hz=10.0, true_parameters=truth,
-                start_pose=(0.0, 0.0, rng.uniform(0.0, 2.0 * math.pi)),
-            ).log
-            for spec in KINEMATIC_RUNS
-        ]  # fmt: skip
+        logs = _logs_at_random_headings(params, rng, KINEMATIC_RUNS, truth)
         k = calibrate(logs, params, fit=Fit.KINEMATICS).kinematics
         assert k is not None and k.converged and not k.not_identified
         error = k.nominal - truth
@@ -360,13 +368,7 @@ def test_a_vehicle_off_nominal_is_pulled_towards_the_prior_as_the_posterior_says
     vehicles = 40
     left, predicted = [], []
     for _ in range(vehicles):
-        logs = [
-            simulate_run(
-                parse_path(spec), params, rng, rate_hz=10.0, true_parameters=truth,
-                start_pose=(0.0, 0.0, rng.uniform(0.0, 2.0 * math.pi)),
-            ).log
-            for spec in KINEMATIC_RUNS
-        ]  # fmt: skip
+        logs = _logs_at_random_headings(params, rng, KINEMATIC_RUNS, truth)
         k = calibrate(logs, params, fit=Fit.KINEMATICS).kinematics
         assert k is not None
         left.append(k.nominal - truth)
@@ -452,13 +454,7 @@ def test_a_calibration_holds_on_other_runs_of_the_vehicle() -> None:
     rejected, rates = 0, []
     for _ in range(vehicles):
         truth = rng.multivariate_normal(params.nominal, params.cov_params)
-        calibration = [
-            simulate_run(
-                parse_path(spec), params, rng, rate_hz=10.0, true_parameters=truth,
-                start_pose=(0.0, 0.0, rng.uniform(0.0, 2.0 * math.pi)),
-            ).log
-            for spec in CALIBRATION_RUNS * 3
-        ]  # fmt: skip
+        calibration = _logs_at_random_headings(params, rng, CALIBRATION_RUNS * 3, truth)
         out = calibrate(calibration, params).params
         checks = [
             check_run(
