@@ -140,7 +140,6 @@ def run_all(steps: list[Step], workdir: Path, home: Path) -> list[list[str]]:
     }
     done = subprocess.run(
         ["bash", "-c", transcript_script(steps)],
-        capture_output=False,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,

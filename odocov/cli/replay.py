@@ -129,13 +129,14 @@ def replay(
     with collected_warnings() as warned, np.errstate(all="ignore"):
         data = read_log(log, read_options)
         check_log_values(data)
+        draw_every = drawing_every(every, len(data.wheels))
         result = run_replay(
             data,
             params,
             method,
             integration=integration,
             start=start,
-            track_every=None if out_dir is None else drawing_every(every, len(data.wheels)),
+            track_every=None if out_dir is None else draw_every,
         )
         check_replay_finite(result, data, params)
     notes = [
@@ -157,7 +158,7 @@ def replay(
         from odocov.report.plots import replay_png  # matplotlib only when a figure is wanted
 
         track = result.track
-        rows = table_rows(len(result.track_t_s), drawing_every(every, len(data.wheels)), every)
+        rows = table_rows(len(result.track_t_s), draw_every, every)
         table = track_csv(result.track_t_s[rows], track.pose[rows], track.cov[rows])
         plan.write(out_dir / "track.csv", table)
         png, problem = None, ""

@@ -350,11 +350,11 @@ def path_figure(
 
     drawn = _draw_ellipses(ax, xy, shown.track_cov, shown.track_t_s, shown.confidence, ellipses)
     factor = drawn.factor
-    times = f" ×{factor:g}" if factor != 1 else ""
+    magnified = f" ×{factor:g}" if factor != 1 else ""
     ref = shown.fixes.odometry[:, :2] + factor * shown.fixes.innovation[:, :2]
     ax.plot(
         ref[:-1, 0], ref[:-1, 1], "k+", ms=9, mew=1.4, ls="none",
-        label="reference fixes" + (f" (offset from odometry{times})" if factor != 1 else ""),
+        label="reference fixes" + (f" (offset from odometry{magnified})" if factor != 1 else ""),
         zorder=4,
     )  # fmt: skip
     end = shown.endpoint
@@ -366,7 +366,7 @@ def path_figure(
     ax.plot(*shown.start.pose[:2], "ko", ms=6, mfc="none", label="start", zorder=5)
     _end_ellipse(
         ax, end.odometry[:2], end.cov_test[:2, :2], shown.confidence, factor, colour=colour,
-        label=f"{percent(shown.confidence)} ellipse of the endpoint test, C_odo + C_fix{times}",
+        label=f"{percent(shown.confidence)} ellipse of the endpoint test, C_odo + C_fix{magnified}",
     )  # fmt: skip
     title = f"Odometric path, {shown.method.value} method"
     if len(tracked) > 1:
