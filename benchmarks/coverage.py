@@ -59,20 +59,23 @@ MODELS = {
     "wheel": ModelUncertainty(ModelForm.WHEEL, right=1e-6, left=1e-6),
 }
 MODEL_LABELS = {"none": "none", "increment": "increment 1e-6", "wheel": "wheel 1e-6 m²/m"}
-#: The method x scheme columns, each method's default scheme first.
+#: The method x scheme columns: the default (sigma arc) first, each method's default scheme
+#: first among its own.
 COMBOS = [
-    (Method.EXACT, Integration.ARC),
-    (Method.EXACT, Integration.MIDPOINT),
-    (Method.EXACT, Integration.EULER),
     (Method.SIGMA, Integration.ARC),
     (Method.SIGMA, Integration.MIDPOINT),
     (Method.SIGMA, Integration.EULER),
+    (Method.EXACT, Integration.ARC),
+    (Method.EXACT, Integration.MIDPOINT),
+    (Method.EXACT, Integration.EULER),
     (Method.PAPER, Integration.EULER),
     (Method.PAPER, Integration.MIDPOINT),
     (Method.PAPER, Integration.ARC),
 ]
 #: Column of the linearisation check's warning (after inside x-y and inside full pose).
 _FLAG = 2
+#: The first-order column whose inside rate is split by the check's warning.
+_EXACT_ARC = COMBOS.index((Method.EXACT, Integration.ARC))
 
 
 @dataclass(frozen=True)
@@ -175,9 +178,11 @@ def main() -> None:
                  "integration": scheme.value, "runs": args.runs, "inside_xy": xy,
                  "inside_pose": pose, "check_warns": warns}
             )  # fmt: skip
-        warned = flags[:, 0, _FLAG]  # the default's check: exact with arc
+        warned = flags[:, _EXACT_ARC, _FLAG]  # the check with the arc scheme
         cells.append(f"{warned.mean():.2f}")
-        split = [flags[w, 0, 0].mean() if np.any(w) else float("nan") for w in (warned, ~warned)]
+        split = [
+            flags[w, _EXACT_ARC, 0].mean() if np.any(w) else float("nan") for w in (warned, ~warned)
+        ]
         cells.append(" / ".join("-" if np.isnan(v) else f"{v:.3f}" for v in split))
         lines.append(
             f"| {LABELS[path]} | {rate:g} | {MODEL_LABELS[model]} | " + " | ".join(cells) + " |"

@@ -66,7 +66,13 @@ from odocov.params import (
     ModelUncertainty,
     RobotParams,
 )
-from odocov.propagation import Integration, Method, default_integration, propagate
+from odocov.propagation import (
+    DEFAULT_METHOD,
+    Integration,
+    Method,
+    default_integration,
+    propagate,
+)
 from odocov.replay import Start, StartSource, StartSpec, run_start
 from odocov.stats import chi2_quantile
 from odocov.umbmark import SquareRun, Umbmark, square_run, umbmark
@@ -945,7 +951,7 @@ def calibrate(
     *,
     fit: Fit = Fit.ALL,
     form: ModelForm | None = None,
-    method: Method = Method.EXACT,
+    method: Method = DEFAULT_METHOD,
     integration: Integration | None = None,
     confidence: float = 0.95,
     alpha: float = 0.05,

@@ -24,7 +24,13 @@ from odocov.datapath import propagate_log
 from odocov.errors import LogFormatError, StartError
 from odocov.log import Log
 from odocov.params import RobotParams
-from odocov.propagation import Integration, Method, Propagation, default_integration
+from odocov.propagation import (
+    DEFAULT_METHOD,
+    Integration,
+    Method,
+    Propagation,
+    default_integration,
+)
 from odocov.propagation.sigma import Comparison, Linearisation, check_linearisation
 
 FloatArray = npt.NDArray[np.float64]
@@ -280,7 +286,7 @@ class Replay:
 def replay(
     log: Log,
     params: RobotParams,
-    method: Method = Method.EXACT,
+    method: Method = DEFAULT_METHOD,
     *,
     integration: Integration | None = None,
     start_pose: npt.ArrayLike | None = None,

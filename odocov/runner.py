@@ -44,7 +44,7 @@ from odocov.guard import check_log_values, check_run_finite, collected_warnings
 from odocov.io import MissingLog, ReadOptions, find_logs, import_reader, log_kind, read_log
 from odocov.montecarlo.endpoint import Sampling
 from odocov.params import DEFAULT_EFFECTS, EffectName, RobotParams
-from odocov.propagation import Integration, Method
+from odocov.propagation import DEFAULT_METHOD, Integration
 from odocov.replay import StartSpec
 from odocov.verify import (
     CheckMethod,
@@ -432,7 +432,7 @@ def verify_paths(
     paths: Sequence[Path],
     params: RobotParams,
     *,
-    method: CheckMethod = Method.EXACT,
+    method: CheckMethod = DEFAULT_METHOD,
     integration: Integration | None = None,
     confidence: float = 0.95,
     alpha: float = 0.05,

@@ -54,7 +54,7 @@ from odocov.log import Log, steps_from
 from odocov.montecarlo.endpoint import Sampled, SampledFixes, Sampling, sampled_fix_tests
 from odocov.montecarlo.sampling import sample_runs
 from odocov.params import DEFAULT_EFFECTS, EffectName, RobotParams, with_effects
-from odocov.propagation import Integration, Method, default_integration
+from odocov.propagation import DEFAULT_METHOD, Integration, Method, default_integration
 from odocov.propagation.sigma import Linearisation
 from odocov.replay import Replay, Start, StartSource, StartSpec, replay, run_start
 from odocov.stats import binomial_sf, chi2_quantile, clopper_pearson
@@ -118,9 +118,9 @@ def check_probability(name: str, value: float) -> None:
 
 
 def propagation_of(method: CheckMethod) -> Method:
-    """The propagation a check uses: its own, or the exact method beside Monte Carlo (whose
+    """The propagation a check uses: its own, or the default method beside Monte Carlo (whose
     ellipse, track and linearisation check a report still shows)."""
-    return method if isinstance(method, Method) else Method.EXACT
+    return method if isinstance(method, Method) else DEFAULT_METHOD
 
 
 def mahalanobis_squared(e: npt.ArrayLike, cov: npt.ArrayLike) -> FloatArray:
@@ -397,7 +397,7 @@ class LogCopy:
 def check_run(
     log: Log,
     params: RobotParams,
-    method: CheckMethod = Method.EXACT,
+    method: CheckMethod = DEFAULT_METHOD,
     *,
     integration: Integration | None = None,
     confidence: float = 0.95,
@@ -964,7 +964,7 @@ def summarize(
     runs: Sequence[RunCheck],
     failures: Sequence[LogFailure] = (),
     *,
-    method: CheckMethod = Method.EXACT,
+    method: CheckMethod = DEFAULT_METHOD,
     integration: Integration | None = None,
     confidence: float = 0.95,
     alpha: float = 0.05,

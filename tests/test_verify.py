@@ -18,7 +18,7 @@ from scipy import stats
 from odocov.errors import LogFormatError
 from odocov.log import EncoderSamples, Fixes, Log, WheelUnit
 from odocov.params import ModelUncertainty, RobotParams
-from odocov.propagation import Integration, Method, propagate
+from odocov.propagation import DEFAULT_METHOD, Integration, Method, propagate
 from odocov.replay import StartFrom, StartSpec
 from odocov.simulate import parse_path, simulate_run
 from odocov.verify import (
@@ -65,7 +65,7 @@ def simulated_set(
     runs: int,
     seed: int,
     path: str = "straight:1,spin:90,straight:1",
-    method: Method = Method.EXACT,
+    method: Method = DEFAULT_METHOD,
     fix_interval_s: float | None = None,
     rate_hz: float = 10.0,
     model_noise: bool = True,
@@ -158,7 +158,7 @@ def test_pose_at_fix_times_between_samples_is_interpolated(params: RobotParams) 
     # Fixes at 2.5 s and 7.25 s fall between the 1 Hz samples; at 1 m/s along x the
     # odometry there is 2.5 m and 7.25 m exactly (linear interpolation of counts).
     fx = fixes([0.0, 2.5, 7.25], [[0, 0, 0], [2.5, 0, 0], [7.25, 0, 0]], sigma=1e-3)
-    run = check_run(straight_log(params, fx), params)
+    run = check_run(straight_log(params, fx), params, Method.EXACT)
     np.testing.assert_allclose(run.fixes.t_s, [2.5, 7.25])
     np.testing.assert_allclose(run.fixes.odometry[:, 0], [2.5, 7.25], rtol=1e-12)
     np.testing.assert_allclose(run.fixes.odometry[:, 1:], 0.0, atol=1e-12)
@@ -167,7 +167,7 @@ def test_pose_at_fix_times_between_samples_is_interpolated(params: RobotParams) 
     per_m = params.counts_per_revolution / (2 * math.pi * params.right_wheel_radius_m)
     t = np.sort(np.concatenate((np.arange(0.0, 10.5, 1.0), [2.5, 7.25])))
     dense = Log("dense", EncoderSamples(t, t * per_m, t * per_m), fx)
-    other = check_run(dense, params)
+    other = check_run(dense, params, Method.EXACT)
     np.testing.assert_allclose(other.fixes.cov_odo, run.fixes.cov_odo, rtol=1e-10, atol=1e-20)
     np.testing.assert_allclose(other.fixes.d2, run.fixes.d2, rtol=1e-9)
 
@@ -188,7 +188,7 @@ def test_heading_is_wrapped_near_pi(params: RobotParams) -> None:
     enc = EncoderSamples(t, np.array([0.0, -wheel / 2, -wheel]), np.array([0.0, wheel / 2, wheel]))
     start = math.pi - 0.01
     fx = fixes([0.0, 2.0], [[0, 0, start], [0, 0, -math.pi + 0.01 + 1e-4]], sigma=1e-3)
-    run = check_run(Log("spin", enc, fx), params)
+    run = check_run(Log("spin", enc, fx), params, Method.EXACT)  # no second-order shift
     end = run.endpoint
     assert end.innovation[2] == pytest.approx(1e-4, abs=1e-9)
     assert end.odometry[2] == pytest.approx(-math.pi + 0.01, abs=1e-9)  # reported wrapped
@@ -343,10 +343,13 @@ def test_a_run_whose_d2_is_nan_is_a_failure_not_a_broken_set(params: RobotParams
 # --- statistics on simulated sets -------------------------------------------------------
 
 
-def test_exact_method_covers_95_percent_within_binomial_bounds(params: RobotParams) -> None:
+@pytest.mark.parametrize("method", [Method.SIGMA, Method.EXACT])
+def test_first_order_and_sigma_points_cover_95_percent_within_binomial_bounds(
+    params: RobotParams, method: Method
+) -> None:
     n = 200
-    runs = simulated_set(params, params, n, seed=20240)
-    result = summarize(runs)
+    runs = simulated_set(params, params, n, seed=20240, method=method)
+    result = summarize(runs, method=method)
     s = result.statistics
     assert s is not None
     lo, hi = stats.binom.interval(0.999, n, 0.95)
@@ -356,7 +359,7 @@ def test_exact_method_covers_95_percent_within_binomial_bounds(params: RobotPara
     a_hi = stats.chi2.ppf(0.9995, 2 * n) / n
     assert a_lo <= s.anees <= a_hi
     # The full-pose test: chi2 with 3 dof.
-    pose_inside = summarize(runs).pose_inside
+    pose_inside = summarize(runs, method=method).pose_inside
     assert lo <= pose_inside <= hi
 
 
@@ -448,6 +451,27 @@ def test_sigma_points_cover_the_closed_square(params: RobotParams) -> None:
     # ...and the check says so on (nearly) every run, with the first-order share near 0.76.
     assert sum(r.linearisation.disagree for r in first) > 0.9 * n
     assert np.median([r.linearisation.first_order_coverage for r in first]) < 0.85
+
+
+@pytest.mark.slow
+def test_the_default_covers_random_paths_where_first_order_does_not(params: RobotParams) -> None:
+    # Random paths of straights, arcs and spins at 50 Hz without model noise (a row of
+    # benchmarks/coverage.py, other draws): the default sigma points hold 95 % in x-y and
+    # in full pose, first order does not -- why sigma is the default.
+    n = 1000
+    none = params.with_uncertainty(model=ModelUncertainty())
+    flags = np.zeros((n, 2, 2), dtype=bool)
+    for i in range(n):
+        rng = np.random.default_rng([41, i])
+        log = simulate_run(parse_path("random:6", rng), none, rng, rate_hz=50.0).log
+        for j, method in enumerate((DEFAULT_METHOD, Method.EXACT)):
+            end = check_run(log, none, method).endpoint
+            flags[i, j] = end.inside, bool(end.inside_pose)
+    lo, hi = stats.binom.interval(0.999, n, 0.95)
+    inside = flags.sum(axis=0)  # (method, x-y / pose)
+    assert DEFAULT_METHOD is Method.SIGMA
+    assert lo <= inside[0, 0] <= hi and lo <= inside[0, 1] <= hi, (inside, lo, hi)
+    assert inside[1, 0] < lo and inside[1, 1] < lo, (inside, lo)
 
 
 def test_intermediate_fixes_do_not_move_the_endpoint(params: RobotParams) -> None:

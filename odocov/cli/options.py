@@ -28,7 +28,7 @@ from odocov.io.options import CountsMode, ReadOptions, TimeSource
 from odocov.log import DEFAULT_MAX_WHEEL_SPEED_MPS
 from odocov.montecarlo.endpoint import Sampled
 from odocov.params import DEFAULT_EFFECTS, EffectName
-from odocov.propagation import Integration, Method
+from odocov.propagation import DEFAULT_METHOD, Integration, Method
 from odocov.replay import StartFrom, StartSpec
 from odocov.report.files import OutputPlan
 
@@ -280,7 +280,7 @@ params_option = click.option(
 method_option = enum_option(
     "--method",
     "method",
-    Method.EXACT,
+    DEFAULT_METHOD,
     "exact: first order with constant parameter errors; paper: the recursion of De Cecco,"
     " Baglivo & Angrilli (IEEE TIM 2007), eq. 4-5;"
     " sigma: sigma points over the parameter errors (second-order mean and covariance).",
@@ -296,7 +296,7 @@ check_method_option = click.option(
     "--method",
     "method",
     type=click.Choice([m.value for m in Method] + [s.value for s in Sampled]),
-    default=Method.EXACT.value,
+    default=DEFAULT_METHOD.value,
     show_default=True,
     callback=_to_check_method,
     help="exact: first order with constant parameter errors; paper: the paper's eq. 4-5;"

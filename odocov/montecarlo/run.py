@@ -33,6 +33,7 @@ from odocov.montecarlo.compare import (
 from odocov.montecarlo.sampling import KEEP_RUNS, Samples, sample_runs
 from odocov.params import DEFAULT_EFFECTS, EffectName, ModelUncertainty, RobotParams, with_effects
 from odocov.propagation import (
+    DEFAULT_METHOD,
     Integration,
     Method,
     Propagation,
@@ -207,7 +208,7 @@ def montecarlo(
     rng: np.random.Generator,
     samples: int = 100_000,
     effects: Sequence[EffectName] = DEFAULT_EFFECTS,
-    method: Method = Method.EXACT,
+    method: Method = DEFAULT_METHOD,
     integration: Integration | None = None,
     at_times: npt.ArrayLike = (),
     model_noise: bool = False,

@@ -35,6 +35,7 @@ FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.intp]
 
 __all__ = [
+    "DEFAULT_METHOD",
     "BlockPropagation",
     "ExactPropagator",
     "Integration",
@@ -56,9 +57,19 @@ BLOCK_STEPS = 1 << 16
 class Method(enum.Enum):
     """Propagation method."""
 
-    EXACT = "exact"  # first order, constant parameter errors (propagation.exact); default
+    EXACT = "exact"  # first order, constant parameter errors (propagation.exact)
     PAPER = "paper"  # the paper's eq. 4-5
-    SIGMA = "sigma"  # sigma points over the parameter errors (propagation.sigma)
+    SIGMA = "sigma"  # sigma points over the parameter errors (propagation.sigma); default
+
+
+#: The method of the commands and of the run-level functions (replay, verify, montecarlo,
+#: calibrate) unless told otherwise. First order (EXACT) misjudges the constant parameter
+#: errors' effect wherever their first-order terms nearly cancel along one axis (closed
+#: squares, paths with spins): on simulated random paths it holds 0.85-0.94 of the truth
+#: inside its 95 % ellipse, the sigma points 0.94-0.96 on the same runs
+#: (benchmarks/coverage.py). The propagators (:func:`propagate`, :func:`make_propagator`,
+#: :class:`BlockPropagation`) are the building blocks and default to EXACT.
+DEFAULT_METHOD = Method.SIGMA
 
 
 def default_integration(method: Method) -> Integration:

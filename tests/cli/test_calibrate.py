@@ -108,7 +108,7 @@ def test_calibrated_params_round_trip_through_replay_and_verify(
 def test_the_json_summary(data: dict[str, Path], tmp_path: Path) -> None:
     doc = calibrate_json(tmp_path, data["runs"], "--params", ROBOT_TOML, "--out",
                          tmp_path / "o.toml")  # fmt: skip
-    assert doc["method"] == "exact" and doc["integration"] == "arc" and doc["fit"] == "all"
+    assert doc["method"] == "sigma" and doc["integration"] == "arc" and doc["fit"] == "all"
     assert doc["runs"] == 14 and doc["observations"] == 14 * 3
     assert doc["params"] == str(ROBOT_TOML) and doc["out"] == str(tmp_path / "o.toml")
     for estimate in doc["model"]["estimates"].values():

@@ -42,7 +42,7 @@ def test_the_fixed_keys_and_the_comparison(tmp_path: Path) -> None:
         assert {"norm2_xy", "norm2", "frobenius", "axis_angle", "max_z"} <= set(
             doc["comparison"][method]
         )
-    assert doc["method"] == "exact" and doc["integration"] == "arc"
+    assert doc["method"] == "sigma" and doc["integration"] == "arc"
     assert doc["effects"] == ["normal"] and doc["model_noise"] is False
     # the paper's finding on the 90 degree curve, and the exact method within sampling error
     assert abs(doc["comparison"]["paper"]["norm2_xy"]) < 0.05

@@ -118,7 +118,7 @@ def test_replay_json(tmp_path: Path, log_dir: Path, params_path: Path) -> None:
     doc = json.loads(out.read_text())
     assert {"method", "steps", "endpoint"} <= doc.keys()
     assert {"t", "pose", "cov"} <= doc["endpoint"].keys()
-    assert doc["method"] == "exact"
+    assert doc["method"] == "sigma"
     assert doc["steps"] == STEPS
     end = doc["endpoint"]
     assert end["t"] == pytest.approx(T0_S + STEPS * DT_S, abs=1e-9)
@@ -165,10 +165,11 @@ def test_replay_method_paper(tmp_path: Path, log_dir: Path, params_path: Path) -
 @pytest.mark.parametrize(
     ("flags", "method", "integration"),
     [
-        ((), "exact", "arc"),
+        ((), "sigma", "arc"),
+        (("--method", "exact"), "exact", "arc"),
         (("--method", "paper"), "paper", "euler"),
         (("--method", "sigma"), "sigma", "arc"),
-        (("--integration", "midpoint"), "exact", "midpoint"),
+        (("--integration", "midpoint"), "sigma", "midpoint"),
         (("--method", "paper", "--integration", "arc"), "paper", "arc"),
         (("--method", "sigma", "--integration", "euler"), "sigma", "euler"),
     ],

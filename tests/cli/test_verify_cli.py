@@ -80,7 +80,7 @@ def test_declared_model_passes(data: dict[str, Path], tmp_path: Path) -> None:
         assert entry["fixes"]["count"] >= 2  # --fix-every 3: intermediate fixes tested too
     inside = sum(e["endpoint"]["inside"] for e in doc["logs"])
     assert doc["inside_rate"] == pytest.approx(inside / RUNS)
-    assert doc["method"] == "exact"
+    assert doc["method"] == "sigma"
     assert doc["errors"] == []
     assert 0.0 <= doc["binomial"]["p_value"] <= 1.0
     assert doc["anees"]["lower"] < doc["anees"]["upper"]

@@ -86,7 +86,7 @@ def test_replay_document_has_the_fixed_keys(replayed: Replay) -> None:
     doc = replay_document(replayed, Path("robot.toml"), ["a note"])
     json.dumps(doc, allow_nan=False)  # plain JSON
     assert list(doc)[:3] == ["method", "steps", "endpoint"]
-    assert doc["method"] == "exact" and doc["steps"] == 20
+    assert doc["method"] == "sigma" and doc["steps"] == 20
     end = doc["endpoint"]
     assert end["t"] == 2.0
     assert end["pose"] == pytest.approx([1.5, 0.0, 0.0], abs=1e-12)

@@ -84,7 +84,7 @@ def test_replay_summary_prints_the_numbers_of_the_document() -> None:
 def test_verify_summary_lists_every_run_of_a_small_set(passing_result: VerifyResult) -> None:
     lines = verify_summary(passing_result, ["first note"]).splitlines()
     assert lines[0] == (
-        "verify   41 log(s), exact method, arc integration, 95 % ellipses (d2 limit 5.991)"
+        "verify   41 log(s), sigma method, arc integration, 95 % ellipses (d2 limit 5.991)"
     )
     runs = [line for line in lines if line.startswith(("  inside ", "  OUTSIDE"))]
     assert [line.rsplit(" ", 1)[1] for line in runs] == [r.source for r in passing_result.runs]
@@ -201,7 +201,8 @@ def test_replay_summary_of_the_sigma_method_shows_the_mean_shift() -> None:
         " from the dead-reckoned pose"
     )
     assert doc["integration"] == "arc"
-    assert "mean_shift" not in replay_document(replay(log, SEED_VEHICLE), "r.toml")["endpoint"]
+    first_order = replay(log, SEED_VEHICLE, Method.EXACT)
+    assert "mean_shift" not in replay_document(first_order, "r.toml")["endpoint"]
 
 
 # --- units for people, per-axis tests, copies and verdicts ----------------------------------
