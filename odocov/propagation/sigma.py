@@ -37,6 +37,7 @@ matter, and when the heading is so uncertain that no ellipse summarises the pose
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -95,7 +96,14 @@ def sigma_points(cov_params: npt.ArrayLike) -> FloatArray:
         h (s_1 + s_2), h (s_1 + s_3), h (s_2 + s_3), with s_i the columns of the
         symmetric square root of C_p (by eigen-decomposition).
     """
-    c = np.asarray(cov_params, dtype=np.float64)
+    c = np.asarray(cov_params, dtype=np.float64).reshape(3, 3)
+    return _sigma_points(tuple(c.reshape(-1).tolist())).copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _sigma_points(cov: tuple[float, ...]) -> FloatArray:
+    """:func:`sigma_points` of C_p given by its nine entries (one vehicle's logs share it)."""
+    c = np.array(cov).reshape(3, 3)
     values, vectors = np.linalg.eigh(0.5 * (c + c.T))
     roots = (vectors * np.sqrt(np.maximum(values, 0.0))) @ vectors.T  # S, S S^T = C_p
     axes = SIGMA_STEP * roots.T  # rows h s_i
@@ -272,7 +280,10 @@ _TAIL_SD = 9.0
 
 
 def _normal_cdf(z: FloatArray) -> FloatArray:
-    return np.array([0.5 * math.erfc(-v / math.sqrt(2.0)) for v in z.reshape(-1).tolist()])
+    """Phi(z) = erfc(-z / sqrt 2) / 2, point by point (numpy has no erfc; scipy's costs
+    0.4 s to import for a few hundred values)."""
+    flat = (z.reshape(-1) * -math.sqrt(0.5)).tolist()
+    return 0.5 * np.fromiter(map(math.erfc, flat), np.float64, len(flat))
 
 
 def _between(half_width: FloatArray, centre: float, sd: float) -> FloatArray:
@@ -284,6 +295,28 @@ def _between(half_width: FloatArray, centre: float, sd: float) -> FloatArray:
 
 def _gauss(w: FloatArray, centre: float, sd: float) -> FloatArray:
     return np.asarray(np.exp(-0.5 * ((w - centre) / sd) ** 2) / (sd * math.sqrt(2.0 * math.pi)))
+
+
+def _gauss_2d(
+    w1: FloatArray, w2: FloatArray, c: tuple[float, float], sd: tuple[float, float]
+) -> FloatArray:
+    """The density of two independent normals N(c_i, sd_i^2) at (w1, w2), with one exp."""
+    u1, u2 = (w1 - c[0]) / sd[0], (w2 - c[1]) / sd[1]
+    return np.asarray(np.exp(-0.5 * (u1 * u1 + u2 * u2)) / (2.0 * math.pi * sd[0] * sd[1]))
+
+
+@functools.lru_cache(maxsize=8)
+def _disc(r: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The nodes of the disc of radius r of the three-dimensional case: rho = r sin t over
+    [0, r] (d rho = r cos t dt), the half width r cos t of the ball along the narrowest
+    axis there, and the points (w1, w2) = rho (cos phi, sin phi), (96, 64) each."""
+    t = 0.25 * math.pi * (1.0 + _GL_NODES)
+    rho, half_width = r * np.sin(t), r * np.cos(t)
+    phi = 2.0 * math.pi * np.arange(_TURNS) / _TURNS
+    w1, w2 = rho[:, None] * np.cos(phi), rho[:, None] * np.sin(phi)
+    for arr in (rho, half_width, w1, w2):
+        arr.setflags(write=False)
+    return rho, half_width, w1, w2
 
 
 def ellipse_coverage(
@@ -313,15 +346,15 @@ def ellipse_coverage(
         (an overflowed propagation is reported by the caller's own finiteness check).
     """
     inputs = [np.asarray(a, dtype=np.float64) for a in (ellipse_cov, mean, cov)]
-    if not all(np.all(np.isfinite(a)) for a in inputs):
+    if not np.isfinite(np.concatenate([a.reshape(-1) for a in inputs])).all():
         return math.nan
     try:
         chol = np.linalg.cholesky(inputs[0])
     except np.linalg.LinAlgError:
         return math.nan
-    centre = np.linalg.solve(chol, inputs[1])
-    half = np.linalg.solve(chol, inputs[2])
-    whitened = np.linalg.solve(chol, half.T)  # L^-1 S L^-T
+    inverse = np.linalg.inv(chol)  # L^-1 of a 2x2 or 3x3 factor: one call, not three solves
+    centre = inverse @ inputs[1]
+    whitened = inverse @ inputs[2] @ inverse.T  # L^-1 S L^-T
     mu, vectors = np.linalg.eigh(0.5 * (whitened + whitened.T))
     sd = [math.sqrt(max(float(v), 0.0)) for v in mu]
     c = [float(v) for v in vectors.T @ centre]
@@ -337,13 +370,9 @@ def ellipse_coverage(
         w, half_width = r * np.sin(t), r * np.cos(t)
         integrand = _gauss(w, c[1], sd[1]) * _between(half_width, c[0], sd[0]) * half_width
         return float(0.5 * (t_hi - t_lo) * np.sum(_GL_WEIGHTS * integrand))
-    # In space: rho = r sin t over [0, r], d rho = r cos t dt; the narrowest axis inside.
-    t = 0.25 * math.pi * (1.0 + _GL_NODES)
-    rho, half_width = r * np.sin(t), r * np.cos(t)
-    phi = 2.0 * math.pi * np.arange(_TURNS) / _TURNS
-    w1, w2 = rho[:, None] * np.cos(phi), rho[:, None] * np.sin(phi)
+    rho, half_width, w1, w2 = _disc(r)
     sd_mid = max(sd[1], 1e-3 * sd[2])  # a flat distribution, as a very thin one
-    density = _gauss(w1, c[1], sd_mid) * _gauss(w2, c[2], sd[2])
+    density = _gauss_2d(w1, w2, (c[1], c[2]), (sd_mid, sd[2]))
     ring = density.sum(axis=1) * (2.0 * math.pi / _TURNS)  # integral over phi at each rho
     integrand = ring * _between(half_width, c[0], sd[0]) * rho * half_width
     return float(0.25 * math.pi * np.sum(_GL_WEIGHTS * integrand))
