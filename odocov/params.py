@@ -636,6 +636,11 @@ def _fmt(value: float) -> str:
     return repr(float(value))
 
 
+def _count_text(value: float) -> str:
+    """A count as the user wrote it: 4000, not 4000.0 (a fractional count stays as it is)."""
+    return str(int(value)) if float(value).is_integer() else _fmt(value)
+
+
 def _effect_toml(name: str, effect: Effect | None, unit: str) -> list[str]:
     if effect is None:
         return []
@@ -650,7 +655,7 @@ def params_to_toml(params: RobotParams, header: str = "") -> str:
     lines = [f"# {line}" if line else "#" for line in header.splitlines()]
     lines += [
         "[kinematics]",
-        f"counts_per_revolution = {_fmt(params.counts_per_revolution)}",
+        f"counts_per_revolution = {_count_text(params.counts_per_revolution)}",
         f"right_wheel_radius = {_fmt(params.right_wheel_radius_m)}  # m",
         f"left_wheel_radius = {_fmt(params.left_wheel_radius_m)}  # m",
         f"wheelbase = {_fmt(params.wheelbase_m)}  # m",

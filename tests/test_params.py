@@ -296,6 +296,12 @@ def test_round_trip_through_file(tmp_path: Path, params: RobotParams) -> None:
     assert back.has_correlation == params.has_correlation
 
 
+def test_a_whole_count_is_written_as_an_integer() -> None:
+    assert "counts_per_revolution = 500\n" in params_to_toml(ROUND_TRIP_CASES[-1])
+    geared = dataclasses.replace(ROUND_TRIP_CASES[-1], counts_per_revolution=4096.5)
+    assert "counts_per_revolution = 4096.5\n" in params_to_toml(geared)
+
+
 def test_params_to_toml_header_is_comment() -> None:
     text = params_to_toml(ROUND_TRIP_CASES[0], header="line one\nline two")
     assert text.startswith("# line one\n# line two\n[kinematics]\n")
