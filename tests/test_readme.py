@@ -19,6 +19,7 @@ comment ``<!-- not run by tests/test_readme.py: REASON -->`` and must contain a
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -240,3 +241,75 @@ def test_the_first_screen_has_the_two_set_up_commands() -> None:
     # The main job's command is the worked example's first, whose output the README shows.
     first_step = next(s for b in console_blocks(text) for s in b.steps)
     assert run.endswith(first_step.command)
+
+
+class _Shown(float):
+    """A number of the README's JSON example with the digits it shows."""
+
+    text: str
+
+    def __new__(cls, text: str) -> _Shown:
+        number = super().__new__(cls, text)
+        number.text = text
+        return number
+
+    def tolerance(self) -> float:
+        """Half a unit of the last digit shown (of the mantissa in 6.9e-07)."""
+        mantissa, _, exponent = self.text.lower().partition("e")
+        decimals = len(mantissa.partition(".")[2])
+        return 0.5 * 10.0 ** (int(exponent or 0) - decimals)
+
+
+def _differences(shown: object, actual: object, where: str) -> list[str]:
+    """Where ``actual`` (a real document) differs from ``shown`` (the README's, with
+    ``"..."`` for what it leaves out and rounded numbers)."""
+    if shown == "...":
+        return []
+    if isinstance(shown, dict):
+        if not isinstance(actual, dict):
+            return [f"{where}: not an object"]
+        return [d for key, value in shown.items()
+                for d in (_differences(value, actual[key], f"{where}.{key}") if key in actual
+                          else [f"{where}.{key}: missing"])]  # fmt: skip
+    if isinstance(shown, list):
+        if not isinstance(actual, list) or len(actual) != len(shown):
+            return [f"{where}: {actual!r} is not a list of {len(shown)}"]
+        return [d for i, (s, a) in enumerate(zip(shown, actual, strict=True))
+                for d in _differences(s, a, f"{where}[{i}]")]  # fmt: skip
+    if isinstance(shown, _Shown):
+        ok = isinstance(actual, int | float) and abs(actual - shown) <= shown.tolerance() * 1.0001
+        return [] if ok else [f"{where}: README {shown.text}, a run gives {actual!r}"]
+    return (
+        []
+        if shown == actual and type(shown) is type(actual)
+        else [f"{where}: README {shown!r}, a run gives {actual!r}"]
+    )
+
+
+def test_the_verify_json_example_is_what_a_run_writes() -> None:
+    """The abridged `--json` example of verify (not a console block) against a real run of
+    the command the README names under it."""
+    text = README.read_text("utf-8")
+    command = "odocov verify sample_logs/curve_90 --params sample_logs/robot.toml --json v.json"
+    end = text.index(f"(`{command}`.)")
+    block = text[text.rindex("```json\n", 0, end) + len("```json\n") : text.rindex("```", 0, end)]
+    shown = json.loads(
+        block.replace("[[...]]", '"..."').replace("[...]", '"..."'), parse_float=_Shown
+    )
+    done = subprocess.run(
+        [sys.executable, "-m", "odocov", *command.split()[1:-1], "-"],
+        cwd=REPO, capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    assert _differences(shown, json.loads(done.stdout), "$") == []
+
+
+def test_the_json_comparison() -> None:
+    shown = json.loads('{"a": [1.25, 6.9e-07, "..."], "b": "x"}', parse_float=_Shown)
+    assert _differences(shown, {"a": [1.2549, 6.94e-07, [1]], "b": "x", "c": 0}, "$") == []
+    assert _differences(shown, {"a": [1.256, 6.9e-07, 0], "b": "x"}, "$") == [
+        "$.a[0]: README 1.25, a run gives 1.256"
+    ]
+    assert _differences(shown, {"a": [1.25, 7.0e-07, 0]}, "$") == [
+        "$.a[1]: README 6.9e-07, a run gives 7e-07",
+        "$.b: missing",
+    ]
