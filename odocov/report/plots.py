@@ -38,6 +38,7 @@ import numpy as np
 import numpy.typing as npt
 
 from odocov.ellipse import chi2_quantile, confidence_ellipse
+from odocov.propagation import Method
 from odocov.replay import Replay
 from odocov.report.text import percent, printable
 from odocov.umbmark import Umbmark
@@ -506,8 +507,10 @@ def endpoints_figure(
         )
     reach = float(np.max(np.abs(np.concatenate(outlines))))
     _scatter_runs(ax_mm, e_mm, inside, _limit(e_mm, 1.15 * reach))
-    ax_mm.set_xlabel("Δx = x_ref − x_odo [mm]")
-    ax_mm.set_ylabel("Δy = y_ref − y_odo [mm]")
+    # The sigma method tests against the sigma-point mean of the odometric pose.
+    odo = "mean x_odo" if runs[0].method is Method.SIGMA else "x_odo"
+    ax_mm.set_xlabel(f"Δx = x_ref − {odo} [mm]")
+    ax_mm.set_ylabel(f"Δy = y_ref − {odo.replace('x_', 'y_')} [mm]")
     ax_mm.set_title("Endpoint innovation, each run against its own ellipse")
     ax_mm.legend(loc="upper left", fontsize="small", framealpha=0.85)
 
