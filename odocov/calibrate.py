@@ -48,7 +48,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -519,32 +519,27 @@ def _profile_interval(
     t_hat = float(theta[j])
     top = 0.5 * limit  # excess at t_hat
     lower = 0.0
-    if t_hat > 0.0:
-        f0 = excess(0.0)
-        if f0 <= 0.0:
-            hi, f_hi = t_hat, top
-            lo = 0.5 * t_hat
-            f_lo = excess(lo)
-            for _ in range(200):
-                if f_lo <= 0.0:
-                    break
-                hi, f_hi = lo, f_lo
-                lo *= 0.5
-                f_lo = excess(lo)
-            lower = _root(excess, hi, lo, f_hi, f_lo) if f_lo <= 0.0 else 0.0
-    lo, f_lo = t_hat, top
+    if t_hat > 0.0 and excess(0.0) <= 0.0:  # halving down towards 0
+        below = _bracket(excess, t_hat, top, (t_hat * 0.5**k for k in range(1, 202)))
+        lower = _root(excess, *below) if below is not None else 0.0
     step = se if math.isfinite(se) and se > 0.0 else max(t_hat, 1e-12)
-    hi = t_hat + step
-    f_hi = excess(hi)
-    for _ in range(200):
-        if f_hi <= 0.0:
-            break
-        lo, f_lo = hi, f_hi
-        step *= 2.0
-        hi = t_hat + step
-        f_hi = excess(hi)
-    upper = _root(excess, lo, hi, f_lo, f_hi) if f_hi <= 0.0 else math.inf
+    above = _bracket(excess, t_hat, top, (t_hat + step * 2.0**k for k in range(201)))  # doubling
+    upper = _root(excess, *above) if above is not None else math.inf
     return lower, upper
+
+
+def _bracket(
+    f: Callable[[float], float], inside: float, f_inside: float, points: Iterable[float]
+) -> tuple[float, float, float, float] | None:
+    """Walk ``points`` outward from ``inside`` (f > 0 there) to the first where f <= 0:
+    (the last point inside, the first outside, their f), the arguments of :func:`_root`;
+    None when every point is inside."""
+    for t in points:
+        f_t = f(t)
+        if f_t <= 0.0:
+            return inside, t, f_inside, f_t
+        inside, f_inside = t, f_t
+    return None
 
 
 # --- the kinematic parameters -------------------------------------------------------
