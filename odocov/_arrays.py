@@ -21,3 +21,16 @@ def unique_indices(a: npt.ArrayLike) -> npt.NDArray[np.intp]:
     if values.size:
         values = values[np.concatenate(([True], values[1:] != values[:-1]))]
     return values
+
+
+def step_indices(at: npt.ArrayLike | None, steps: int) -> npt.NDArray[np.intp]:
+    """The step indices k wanted of a run of ``steps`` steps (any order, repeats allowed;
+    None: the endpoint alone, ``[steps]``).
+
+    Raises:
+        ValueError: an index outside 0..steps.
+    """
+    index = np.array([steps] if at is None else at, dtype=np.intp).reshape(-1)
+    if index.size and (index.min() < 0 or index.max() > steps):
+        raise ValueError(f"step indices must lie in 0..{steps}")
+    return index

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from odocov._arrays import step_indices
 from odocov.montecarlo.kernel import (
     BlockPlan,
     ModelNoise,
@@ -247,9 +248,7 @@ def sample_runs(
     nr = np.asarray(n_right, dtype=np.float64).reshape(-1)
     nl = np.asarray(n_left, dtype=np.float64).reshape(-1)
     n = nr.shape[0]
-    wanted = np.array([n] if at is None else at, dtype=np.intp).reshape(-1)
-    if wanted.size and (wanted.min() < 0 or wanted.max() > n):
-        raise ValueError(f"step indices must lie in 0..{n}")
+    wanted = step_indices(at, n)
     index, inverse = np.unique(wanted, return_inverse=True)
     kept_index = index if keep_at is None else np.unique(np.asarray(keep_at, dtype=np.intp))
     if not np.all(np.isin(kept_index, index)):

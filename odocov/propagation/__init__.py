@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
-from odocov._arrays import unique_indices
+from odocov._arrays import step_indices, unique_indices
 from odocov.params import RobotParams
 from odocov.propagation._blocks import Reckoning, outer_sum
 from odocov.propagation._reblock import Reblocker
@@ -301,9 +301,7 @@ def propagate(
     if nr.shape != nl.shape:
         raise ValueError(f"n_right and n_left differ in length: {nr.shape[0]} vs {nl.shape[0]}")
     n = int(nr.shape[0])
-    index = np.array([n] if at is None else at, dtype=np.intp).reshape(-1)
-    if index.size and (index.min() < 0 or index.max() > n):
-        raise ValueError(f"step indices must lie in 0..{n}")
+    index = step_indices(at, n)
     run = BlockPropagation(
         params, method=method, integration=integration, pose0=pose0, cov0=cov0,
         block_steps=block_steps,

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from odocov._arrays import step_indices
 from odocov.params import RobotParams
 from odocov.propagation._streaming import Step, two_sum
 from odocov.propagation.exact import ExactPropagator
@@ -164,9 +165,7 @@ def sigma_moments(
     nr = np.asarray(n_right, dtype=np.float64).reshape(-1)
     nl = np.asarray(n_left, dtype=np.float64).reshape(-1)
     n = nr.shape[0]
-    index = np.array([n] if at is None else at, dtype=np.intp).reshape(-1)
-    if index.size and (index.min() < 0 or index.max() > n):
-        raise ValueError(f"step indices must lie in 0..{n}")
+    index = step_indices(at, n)
     steps, inverse = np.unique(index, return_inverse=True)
     reckoning = SigmaReckoning(params, integration, pose0)
     reckoning.add(nr, nl, steps)
