@@ -28,7 +28,7 @@ from odocov.montecarlo import MonteCarloRun
 from odocov.montecarlo.compare import ENVELOPE_METHODS
 from odocov.propagation import Method
 from odocov.report.html import draw_figures
-from odocov.report.plots import _ellipse_points, _figure, _nice_factor, _png
+from odocov.report.plots import _ellipse_points, _figure, _nice_factor, _plan_view, _png
 from odocov.report.text import percent, printable
 
 FloatArray = npt.NDArray[np.float64]
@@ -294,14 +294,9 @@ def track_png(run: MonteCarloRun, *, ellipses: int = 8, dpi: int = 120) -> bytes
             )
             ax.plot(*xy[first], "ko", ms=5, mfc="none", zorder=4, label=f"t = {t_rel[first]:.1f} s")
             ax.plot(*xy[last], "ks", ms=5, mfc="none", zorder=4, label=f"t = {t_rel[last]:.1f} s")
-            ax.margins(0.08)
             # one leg: the panel takes the path's shape; two legs (a straight out and
             # back): the panel keeps its height, the y range grows
-            ax.set_aspect("equal", adjustable="box" if rows == 1 else "datalim")
-            ax.autoscale_view()
-            ax.set_xlabel("x [m]")
-            ax.set_ylabel("y [m]")
-            ax.grid(True, lw=0.4, alpha=0.6)
+            _plan_view(ax, 0.08, "box" if rows == 1 else "datalim")
             ax.set_title(f"{title}: {leg}", fontsize="medium")
             # out and back, the largest ellipses are at the turning point, the far end of
             # both legs: the legend goes to the start's corner ("best" ignores ellipses)
@@ -419,12 +414,7 @@ def envelope_png(run: MonteCarloRun, *, ellipses: int = 16, dpi: int = 120) -> b
             f" ×{factor:g})\n{result}",
             fontsize="medium",
         )
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.autoscale_view()
-        ax.margins(0.06)
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.grid(True, lw=0.4, alpha=0.6)
+        _plan_view(ax, 0.06)
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=5, fontsize="small", frameon=False)
     fig.suptitle(

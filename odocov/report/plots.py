@@ -32,7 +32,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import PurePath
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -198,13 +198,21 @@ def _draw_ellipses(
     return _Ellipses(factor, colours)
 
 
-def _finish_path_axes(fig: Figure, ax: Axes, title: str, colours: ScalarMappable) -> None:
-    ax.set_aspect("equal", adjustable="datalim")
+def _plan_view(
+    ax: Axes, margin: float | None, adjustable: Literal["box", "datalim"] = "datalim"
+) -> None:
+    """Axes of a path seen from above: x and y in metres at one scale, a light grid."""
+    ax.set_aspect("equal", adjustable=adjustable)
     ax.autoscale_view()
-    ax.margins(0.08)
+    if margin is not None:
+        ax.margins(margin)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.grid(True, lw=0.4, alpha=0.6)
+
+
+def _finish_path_axes(fig: Figure, ax: Axes, title: str, colours: ScalarMappable) -> None:
+    _plan_view(ax, 0.08)
     ax.set_title(title)
     fig.colorbar(colours, ax=ax, label="time of the ellipse [s]", fraction=0.04, pad=0.02)
     # Below the axes, so that it never covers a trace; labels are never cut.
@@ -508,9 +516,9 @@ def endpoints_figure(
     reach = float(np.max(np.abs(np.concatenate(outlines))))
     _scatter_runs(ax_mm, e_mm, inside, _limit(e_mm, 1.15 * reach))
     # The sigma method tests against the sigma-point mean of the odometric pose.
-    odo = "mean x_odo" if runs[0].method is Method.SIGMA else "x_odo"
-    ax_mm.set_xlabel(f"Δx = x_ref − {odo} [mm]")
-    ax_mm.set_ylabel(f"Δy = y_ref − {odo.replace('x_', 'y_')} [mm]")
+    mean = "mean " if runs[0].method is Method.SIGMA else ""
+    ax_mm.set_xlabel(f"Δx = x_ref − {mean}x_odo [mm]")
+    ax_mm.set_ylabel(f"Δy = y_ref − {mean}y_odo [mm]")
     ax_mm.set_title("Endpoint innovation, each run against its own ellipse")
     ax_mm.legend(loc="upper left", fontsize="small", framealpha=0.85)
 
