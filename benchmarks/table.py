@@ -252,25 +252,19 @@ def _propagation_rows(doc: Any) -> list[Row]:
 
 def table() -> str:
     """The table, in Markdown."""
+    sections: list[tuple[str, Callable[[Any], list[Row]]]] = [
+        ("verify.json", _verify_rows),
+        ("readers.json", lambda doc: _reader_rows(doc, big=False)),
+        ("readers_baseline.json", _baseline_rows),
+        ("readers_10000000.json", lambda doc: _reader_rows(doc, big=True)),
+        ("csv.json", _csv_rows),
+        ("propagation.json", _propagation_rows),
+    ]
     rows: list[Row] = []
-    verify = _load("verify.json")
-    if verify is not None:
-        rows += _verify_rows(verify)
-    readers = _load("readers.json")
-    if readers is not None:
-        rows += _reader_rows(readers, big=False)
-    baseline = _load("readers_baseline.json")
-    if baseline is not None:
-        rows += _baseline_rows(baseline)
-    big = _load("readers_10000000.json")
-    if big is not None:
-        rows += _reader_rows(big, big=True)
-    csv = _load("csv.json")
-    if csv is not None:
-        rows += _csv_rows(csv)
-    propagation = _load("propagation.json")
-    if propagation is not None:
-        rows += _propagation_rows(propagation)
+    for name, rows_of in sections:  # a results file not written yet adds no rows
+        doc = _load(name)
+        if doc is not None:
+            rows += rows_of(doc)
     lines = [
         "| figure | target | median (min–max) | runs | load | script |",
         "| --- | --- | --- | ---: | ---: | --- |",
