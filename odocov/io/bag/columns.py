@@ -167,6 +167,17 @@ def _fields(
     return _Fields(plan, all_dtypes, time is TimeSource.HEADER)
 
 
+def _in_log_time_order(
+    t_log: IntArray, columns: list[npt.NDArray[Any]]
+) -> tuple[IntArray, list[npt.NDArray[Any]]]:
+    """Messages sorted by log time (stable: ties keep storage order); storage order is
+    nearly always time order already, and then nothing is copied."""
+    if np.any(t_log[1:] < t_log[:-1]):
+        order = np.argsort(t_log, kind="stable")
+        return t_log[order], [c[order] for c in columns]
+    return t_log, columns
+
+
 def _placed(
     bag: BagSource,
     info: TopicSummary,
@@ -234,10 +245,7 @@ def decode_topic(
         )
     except LayoutError as err:
         raise LogFormatError(f"{bag.path}: topic {info.name}: {err}") from err
-    if np.any(t_log[1:] < t_log[:-1]):  # storage order is nearly always time order already
-        order = np.argsort(t_log, kind="stable")
-        t_log = t_log[order]
-        columns = [c[order] for c in columns]
+    t_log, columns = _in_log_time_order(t_log, columns)
     if t_log.size == 0:
         raise LogFormatError(f"{bag.path}: topic {info.name} has no messages")
     t_ns, columns = _placed(bag, info, time, t_log, columns, fields.header)
@@ -272,10 +280,7 @@ def decode_blocks(
 
     def block() -> Decoded:
         nonlocal first, last_log, before
-        t_log, columns = decoder.take()
-        if np.any(t_log[1:] < t_log[:-1]):
-            order = np.argsort(t_log, kind="stable")
-            t_log, columns = t_log[order], [c[order] for c in columns]
+        t_log, columns = _in_log_time_order(*decoder.take())
         if last_log is not None and t_log[0] < last_log[0]:
             raise OutOfOrder(info.name)
         last_log = t_log[-1:]
