@@ -17,7 +17,10 @@ column, in one line.
 
 How a table is read: numpy's C parser (``np.loadtxt``) with typed columns does the
 work, on ASCII text only. A file of plain rows (:data:`WHOLE_FILE_BYTES` or more, no
-comment, no blank line) is given to it whole (:func:`_parse_file`); otherwise the
+comment, no blank line) is given to it whole (:func:`_parse_file`); a longer one
+(above :data:`WHOLE_FILE_MAX_BYTES`) whose columns are all wanted goes to pandas' C
+parser in chunks of rows (:func:`_parse_large`: it reads a named file twice as fast as
+numpy reads bytes), until a chunk is refused; otherwise, and from such a chunk on, the
 bytes come in blocks of whole lines (:data:`BLOCK_BYTES`), so memory stays near the
 size of the numbers (:func:`_parse_fast`). When numpy refuses a block, or finds a
 value the format does not allow, the block is read again line by line
@@ -84,6 +87,10 @@ BLOCK_BYTES = 1 << 23
 #: Files from this size on are given to numpy by name when they are plain rows: it
 #: parses them a third faster, after a start-up that costs more than that below.
 WHOLE_FILE_BYTES = 1 << 20
+#: Files up to this size are given to numpy whole when they are plain rows; longer ones
+#: are read in pieces (:data:`LARGE_CHUNK_ROWS`, :data:`BLOCK_BYTES`), so that memory
+#: stays bounded however long the log.
+WHOLE_FILE_MAX_BYTES = 1 << 26
 #: Counters written with a decimal point or an exponent are exact only below this.
 FLOAT_INTEGER_LIMIT = 2**53
 
@@ -437,11 +444,43 @@ def _numbers(
     values: dict[str, npt.NDArray[Any]] = {c.name: rows[c.name] for _, c in layout.used}
     if counts_as_floats:
         for name in (c.name for _, c in layout.used if c.kind is _Kind.COUNT):
-            cells = values[name]
-            if not np.all((cells == np.floor(cells)) & (np.abs(cells) < FLOAT_INTEGER_LIMIT)):
+            counts = _whole(values[name])
+            if counts is None:
                 return None
-            values[name] = cells.astype(np.int64)
+            values[name] = counts
     return values
+
+
+def _whole(cells: FloatArray) -> IntArray | None:
+    """Counts parsed as floats (``12.0``) as int64; None unless every one is a whole number
+    below 2^53 (beyond it a decimal is not exact)."""
+    if not np.all((cells == np.floor(cells)) & (np.abs(cells) < FLOAT_INTEGER_LIMIT)):
+        return None
+    return cells.astype(np.int64)
+
+
+def _checked(
+    layout: _Layout, values: dict[str, npt.NDArray[Any]]
+) -> dict[str, npt.NDArray[Any]] | None:
+    """Columns parsed with their types inferred as the format allows them, or None.
+
+    Numbers must be finite float64; counts int64, or float64 that :func:`_whole` takes.
+    """
+    checked: dict[str, npt.NDArray[Any]] = {}
+    for _, column in layout.used:
+        cells = values[column.name]
+        if column.kind is not _Kind.COUNT:
+            if cells.dtype != np.float64 or not np.isfinite(cells).all():
+                return None
+        elif cells.dtype == np.float64:
+            counts = _whole(cells)
+            if counts is None:
+                return None
+            cells = counts
+        elif cells.dtype != np.int64:
+            return None
+        checked[column.name] = cells
+    return checked
 
 
 def _rows(values: dict[str, npt.NDArray[Any]]) -> int:
@@ -506,6 +545,102 @@ def _parse_file(
     return _Block(values, lines, first_line, None)
 
 
+def _large_plain(layout: _Layout, header: _Header, size: int) -> bool:
+    """Whether a file goes to :func:`_parse_large`: longer than :data:`WHOLE_FILE_MAX_BYTES`,
+    ASCII up to its header, every column wanted, and a first row of the header's width."""
+    return (
+        size > WHOLE_FILE_MAX_BYTES
+        and header.ascii
+        and len(layout.used) == len(layout.header)
+        and _first_row_fits(layout, header.rest)
+        and os.path.isdir(_REOPEN)
+    )
+
+
+def _line_offset(stream: BinaryIO, start: int, lines: int) -> int:
+    """The byte ``lines`` whole lines after byte ``start`` of the file."""
+    stream.seek(start)
+    offset = start
+    for block in _blocks(stream):
+        count = block.count(b"\n")
+        if count >= lines:
+            cut = -1
+            for _ in range(lines):
+                cut = block.index(b"\n", cut + 1)
+            return offset + cut + 1
+        lines -= count
+        offset += len(block)
+    return offset
+
+
+#: Files above :data:`WHOLE_FILE_MAX_BYTES` are parsed by pandas' C parser in chunks of
+#: this many rows when they are plain rows: it reads a named file about twice as fast as
+#: numpy reads blocks of bytes, and its import (0.2 s) pays from there. Larger chunks
+#: were slower on a 10 M-row file (1.4 s at 2^16 and 2^17 rows, 1.7-2.9 s at 2^18-2^20:
+#: the spool file's writes of the larger arrays took up to ten times as long).
+LARGE_CHUNK_ROWS = 1 << 16
+
+
+def _first_row_fits(layout: _Layout, rest: bytes) -> bool:
+    """Whether the first line after the header has the header's fields.
+
+    pandas drops extra fields of the first row without an error (it takes them for an
+    index); a later row with another count is an error, one with fewer leaves an empty
+    cell, which the value checks refuse.
+    """
+    first = rest.split(b"\n", 1)[0]
+    return bool(first) and first.count(b",") == len(layout.header) - 1
+
+
+def _parse_large(layout: _Layout, stream: BinaryIO, first_line: int) -> Iterator[_Block | None]:
+    """The rows after line ``first_line - 1`` parsed by pandas, chunk by chunk.
+
+    Every wanted column must be every column of the file (then a row with another number
+    of fields is an error of the parser or an empty cell). Yields None, and stops, at the
+    first chunk pandas refuses or whose values the format does not allow (a comment, a
+    blank line, a bad cell, a count written as a decimal beyond 2^53): the rest of the
+    file from that chunk's first line is then the block reader's. The counts are typed by
+    pandas (int64 when every cell is whole digits) and checked as numpy's are.
+    """
+    import csv
+
+    import pandas as pd  # (0.2 s to import: only for files this long)
+
+    floats = {c.name: np.float64 for _, c in layout.used if c.kind is not _Kind.COUNT}
+    chunks = pd.read_csv(
+        f"{_REOPEN}/{stream.fileno()}",
+        header=None,
+        names=[c.name for _, c in layout.used],
+        skiprows=first_line - 1,
+        dtype=floats,
+        chunksize=LARGE_CHUNK_ROWS,
+        engine="c",
+        lineterminator="\n",
+        quoting=csv.QUOTE_NONE,
+        index_col=False,
+        skip_blank_lines=False,
+        keep_default_na=False,
+        na_values=[""],
+    )
+    line = first_line
+    with chunks:
+        while True:
+            try:
+                frame = next(chunks)
+            except StopIteration:
+                return
+            except (ValueError, OverflowError):  # pandas' ParserError is a ValueError
+                yield None
+                return
+            values = _checked(layout, {name: frame[name].to_numpy() for name in frame.columns})
+            if values is None:
+                yield None
+                return
+            rows = _rows(values)
+            yield _Block(values, rows, line, None)
+            line += rows
+
+
 # --- tables ---------------------------------------------------------------------------------
 
 
@@ -529,11 +664,21 @@ def _table_blocks(path: Path, table: Sequence[_Column]) -> Iterator[tuple[_Layou
         size = os.fstat(stream.fileno()).st_size
         if WHOLE_FILE_BYTES <= size <= WHOLE_FILE_MAX_BYTES and header.ascii:
             whole = _parse_file(layout, stream, _chain(header.rest, blocks), line)
+        resume: int | None = header.offset  # where the block reader starts, if it must
         if whole is not None:
-            rows = whole.rows
+            rows, resume = whole.rows, None
             yield layout, whole
-        else:  # block by block: a long file, comments, blank lines, or a bad cell to find
-            stream.seek(header.offset)
+        elif _large_plain(layout, header, size):
+            resume = None
+            for chunk in _parse_large(layout, stream, line):
+                if chunk is None:  # the block reader goes on from this chunk's first line
+                    resume = _line_offset(stream, header.offset, line - header.first_line)
+                    break
+                rows += chunk.rows
+                line += chunk.rows
+                yield layout, chunk
+        if resume is not None:  # block by block: comments, blank lines, or a bad cell to find
+            stream.seek(resume)
             for block in _blocks(stream):
                 count = _count_lines(block)
                 parsed = _parse_fast(layout, block, line, count) or _parse_lines(
@@ -604,10 +749,6 @@ def _dedupe(
 
 
 # --- encoders.csv ---------------------------------------------------------------------------
-
-#: Files up to this size are given to numpy whole when they are plain rows; longer ones
-#: are read block by block, so that memory stays bounded however long the log.
-WHOLE_FILE_MAX_BYTES = 1 << 26
 
 
 def _check_register(

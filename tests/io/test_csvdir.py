@@ -21,9 +21,9 @@ from odocov.errors import LogFormatError, OdocovError
 from odocov.io import csvdir, read_log
 from odocov.io.csvdir import read_csv_log, write_csv_log
 from odocov.io.options import CountsMode, ReadOptions
-from odocov.log import Fixes, Log, WheelUnit, steps_from
+from odocov.log import Fixes, Log, WheelStream, WheelUnit, steps_from
 from odocov.wheels import encoder_counts
-from tests.io.bags import held, samples, whole
+from tests.io.bags import samples, whole
 from tests.io.csvlogs import ENCODERS, FIXES, FIXES_COV, make_log
 from tests.vehicles import SEED_VEHICLE
 
@@ -755,14 +755,19 @@ TRICKY = (
 )
 PLAIN = "t,left,right\n" + "".join(f"{k * 0.25},{7 + k},{8 + 2 * k}\n" for k in range(40))
 
-#: How a table is read: numpy on the whole file, numpy block by block, line by line.
-PATHS = ("whole", "blocks", "lines")
+#: How a table is read: numpy on the whole file, pandas in chunks (a long file; here
+#: of two rows, so that a refused chunk hands the rest to the blocks mid-file), numpy
+#: block by block, line by line.
+PATHS = ("whole", "large", "blocks", "lines")
 
 
 def read_by(root: Path, path: str, monkeypatch: pytest.MonkeyPatch) -> Log:
     """``read_csv_log`` with the faster ways than ``path`` switched off."""
     with monkeypatch.context() as patch:
         patch.setattr(csvdir, "WHOLE_FILE_BYTES", 0)
+        if path == "large":
+            patch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
+            patch.setattr(csvdir, "LARGE_CHUNK_ROWS", 2)
         if path in ("blocks", "lines"):
             patch.setattr(csvdir, "_parse_file", lambda *_: None)
         if path == "lines":
@@ -812,12 +817,78 @@ def test_a_plain_file_is_read_whole_by_numpy(
     assert len(read_csv_log(root).wheels) == 40
 
 
+def test_a_long_plain_file_is_read_by_pandas_in_chunks(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Above WHOLE_FILE_MAX_BYTES plain rows go to pandas chunk by chunk (the blocks are
+    not read), and come out as the line reader gives them: types, values, lines."""
+    root = make_log(tmp_path, encoders=PLAIN)
+    expected = read_by(root, "lines", monkeypatch)
+    monkeypatch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
+    monkeypatch.setattr(csvdir, "LARGE_CHUNK_ROWS", 7)
+    monkeypatch.setattr(csvdir, "_parse_fast", None)  # would fail if called
+    monkeypatch.setattr(csvdir, "_parse_lines", None)
+    log = read_csv_log(root)
+    assert isinstance(log.wheels, WheelStream)  # 40 rows in 6 chunks
+    assert_same_log(log, expected)
+
+
+@pytest.mark.parametrize(
+    ("lines", "refused"),
+    [
+        ("\n5.0,27,48 # a comment\n", True),
+        ("\n5.0,27,48\n\n  \n# between\n", True),
+        ("\n5.0,27.0,48\n", False),  # pandas takes the chunk's counts as floats: checked
+    ],
+    ids=["comment", "blank-lines", "decimal-count"],
+)
+def test_a_refused_chunk_hands_the_rest_to_the_blocks(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, lines: str, refused: bool
+) -> None:
+    """A chunk pandas refuses is read again by the blocks from its first line on: the
+    same log, the same lines, as the line reader gives."""
+    root = make_log(tmp_path, encoders=PLAIN.replace("\n5.0,27,48\n", lines))
+    expected = read_by(root, "lines", monkeypatch)
+    monkeypatch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
+    monkeypatch.setattr(csvdir, "LARGE_CHUNK_ROWS", 4)
+    resumed: list[int] = []
+    line_offset = csvdir._line_offset
+
+    def recorded(stream: Any, start: int, lines: int) -> int:
+        resumed.append(lines)
+        return line_offset(stream, start, lines)
+
+    monkeypatch.setattr(csvdir, "_line_offset", recorded)
+    assert_same_log(read_csv_log(root), expected)
+    assert resumed == ([20] if refused else [])  # 5.0 is row 20 from 0: chunk 5 starts there
+
+
+@pytest.mark.parametrize(
+    ("first", "why"),
+    [("0.0,7,8,\n", "a trailing comma"), ("0.0,7,8,9\n", "a fourth field")],
+)
+def test_pandas_never_sees_a_first_row_wider_than_the_header(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, first: str, why: str
+) -> None:
+    """pandas would drop a first row's extra fields without a word: such a file goes to
+    the blocks, which name the line."""
+    root = make_log(tmp_path, encoders=PLAIN.replace("\n0.0,7,8\n", "\n" + first))
+    monkeypatch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
+    assert log_error(root) == (
+        f"{root / 'encoders.csv'}: line 2: 4 fields, but the header has 3 (t,left,right)"
+    ), why
+
+
+@pytest.mark.parametrize("path", ["blocks", "large"])
 @pytest.mark.parametrize("block_bytes", [1, 13, 1 << 23])
 def test_an_error_after_many_blocks_names_its_line(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, block_bytes: int
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, block_bytes: int, path: str
 ) -> None:
     monkeypatch.setattr(csvdir, "BLOCK_BYTES", block_bytes)
     monkeypatch.setattr(csvdir, "WHOLE_FILE_BYTES", 0)
+    if path == "large":  # chunks of 3 rows; the bad one goes to the blocks
+        monkeypatch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
+        monkeypatch.setattr(csvdir, "LARGE_CHUNK_ROWS", 3)
     root = make_log(tmp_path, encoders=TRICKY.replace("\n3.5,17,28,x\n", "\n3.5,17,2 8,x\n"))
     assert log_error(root) == (
         f"{root / 'encoders.csv'}: line 21, column 'right': '2 8' is not a whole count (an integer)"
@@ -902,7 +973,7 @@ def test_any_cell_gives_a_log_or_one_line_naming_the_file(
         try:
             log = read_by(root, path, patch)
             assert isinstance(log, Log)
-            encoder_counts(held(log), SEED_VEHICLE)  # the plausibility check too
+            encoder_counts(log.wheels, SEED_VEHICLE)  # the plausibility check too
         except OdocovError as err:
             message = str(err)
             assert "\n" not in message
