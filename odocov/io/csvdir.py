@@ -464,13 +464,16 @@ def _checked(
 ) -> dict[str, npt.NDArray[Any]] | None:
     """Columns parsed with their types inferred as the format allows them, or None.
 
-    Numbers must be finite float64; counts int64, or float64 that :func:`_whole` takes.
+    Numbers must be finite float64 (or int64, a column of whole numbers: converted, as
+    the line reader rounds them); counts int64, or float64 that :func:`_whole` takes.
     """
     checked: dict[str, npt.NDArray[Any]] = {}
     for _, column in layout.used:
         cells = values[column.name]
         if column.kind is not _Kind.COUNT:
-            if cells.dtype != np.float64 or not np.isfinite(cells).all():
+            if cells.dtype == np.int64:
+                cells = cells.astype(np.float64)
+            elif cells.dtype != np.float64 or not np.isfinite(cells).all():
                 return None
         elif cells.dtype == np.float64:
             counts = _whole(cells)
@@ -606,13 +609,11 @@ def _parse_large(layout: _Layout, stream: BinaryIO, first_line: int) -> Iterator
 
     import pandas as pd  # (0.2 s to import: only for files this long)
 
-    floats = {c.name: np.float64 for _, c in layout.used if c.kind is not _Kind.COUNT}
-    chunks = pd.read_csv(
+    chunks = pd.read_csv(  # no dtype: pandas parses a float column twice as fast unasked
         f"{_REOPEN}/{stream.fileno()}",
         header=None,
         names=[c.name for _, c in layout.used],
         skiprows=first_line - 1,
-        dtype=floats,
         chunksize=LARGE_CHUNK_ROWS,
         engine="c",
         lineterminator="\n",
