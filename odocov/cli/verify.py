@@ -218,8 +218,10 @@ def verify(
     }
     if sampling is not None:
         extra.update(samples=sampling.samples, seed=sampling.seed)
-    doc = verify_document(result, {**extra, "odocov_version": __version__})
-    if json_path is not None:
+    doc = None  # built only for the outputs that hold it (1000 logs: 0.1 s)
+    if json_path is not None or out_dir is not None:
+        doc = verify_document(result, {**extra, "odocov_version": __version__})
+    if json_path is not None and doc is not None:
         plan.write_json(json_path, doc)
     if junit_path is not None:
         from odocov.report.junit import junit_xml
@@ -229,7 +231,7 @@ def verify(
         from odocov.report.markdown import markdown_summary
 
         plan.write(markdown_path, markdown_summary(result, settings))
-    if out_dir is not None:
+    if out_dir is not None and doc is not None:
         from odocov.report.html import report_files
 
         files, problems = report_files(result, settings, alpha=alpha)
