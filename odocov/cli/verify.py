@@ -9,6 +9,7 @@ when the set passes and 1 when it fails.
 
 from __future__ import annotations
 
+import functools
 import secrets
 from pathlib import Path
 from typing import Any
@@ -218,11 +219,13 @@ def verify(
     }
     if sampling is not None:
         extra.update(samples=sampling.samples, seed=sampling.seed)
-    doc = None  # built only for the outputs that hold it (1000 logs: 0.1 s)
-    if json_path is not None or out_dir is not None:
-        doc = verify_document(result, {**extra, "odocov_version": __version__})
-    if json_path is not None and doc is not None:
-        plan.write_json(json_path, doc)
+
+    @functools.cache
+    def document() -> dict[str, Any]:  # built once, and only for an output that holds it
+        return verify_document(result, {**extra, "odocov_version": __version__})
+
+    if json_path is not None:
+        plan.write_json(json_path, document())
     if junit_path is not None:
         from odocov.report.junit import junit_xml
 
@@ -231,11 +234,11 @@ def verify(
         from odocov.report.markdown import markdown_summary
 
         plan.write(markdown_path, markdown_summary(result, settings))
-    if out_dir is not None and doc is not None:
+    if out_dir is not None:
         from odocov.report.html import report_files
 
         files, problems = report_files(result, settings, alpha=alpha)
-        write_report_dir(ctx, plan, out_dir, files, problems, doc)
+        write_report_dir(ctx, plan, out_dir, files, problems, document())
 
     if result.failures:
         ctx.exit(2)

@@ -91,6 +91,12 @@ WHOLE_FILE_BYTES = 1 << 20
 #: are read in pieces (:data:`LARGE_CHUNK_ROWS`, :data:`BLOCK_BYTES`), so that memory
 #: stays bounded however long the log.
 WHOLE_FILE_MAX_BYTES = 1 << 26
+#: Files above :data:`WHOLE_FILE_MAX_BYTES` are parsed by pandas' C parser in chunks of
+#: this many rows when they are plain rows: it reads a named file about twice as fast as
+#: numpy reads blocks of bytes, and its import (0.2 s) pays from there. Larger chunks
+#: were slower on a 10 M-row file (1.4 s at 2^16 and 2^17 rows, 1.7-2.9 s at 2^18-2^20:
+#: the spool file's writes of the larger arrays took up to ten times as long).
+LARGE_CHUNK_ROWS = 1 << 16
 #: Counters written with a decimal point or an exponent are exact only below this.
 FLOAT_INTEGER_LIMIT = 2**53
 
@@ -567,21 +573,13 @@ def _line_offset(stream: BinaryIO, start: int, lines: int) -> int:
     for block in _blocks(stream):
         count = block.count(b"\n")
         if count >= lines:
-            cut = -1
-            for _ in range(lines):
-                cut = block.index(b"\n", cut + 1)
-            return offset + cut + 1
+            if lines == 0:
+                return offset
+            ends = np.flatnonzero(np.frombuffer(block, dtype=np.uint8) == ord("\n"))
+            return offset + int(ends[lines - 1]) + 1
         lines -= count
         offset += len(block)
     return offset
-
-
-#: Files above :data:`WHOLE_FILE_MAX_BYTES` are parsed by pandas' C parser in chunks of
-#: this many rows when they are plain rows: it reads a named file about twice as fast as
-#: numpy reads blocks of bytes, and its import (0.2 s) pays from there. Larger chunks
-#: were slower on a 10 M-row file (1.4 s at 2^16 and 2^17 rows, 1.7-2.9 s at 2^18-2^20:
-#: the spool file's writes of the larger arrays took up to ten times as long).
-LARGE_CHUNK_ROWS = 1 << 16
 
 
 def _first_row_fits(layout: _Layout, rest: bytes) -> bool:
