@@ -864,6 +864,22 @@ def test_a_refused_chunk_hands_the_rest_to_the_blocks(
 
 
 @pytest.mark.parametrize(
+    "text",
+    [PLAIN, PLAIN.replace("\n", "\r\n"), PLAIN.rstrip("\n")],
+    ids=["lf", "crlf", "no-final-newline"],
+)
+def test_pandas_reads_every_line_ending_as_the_line_reader(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, text: str
+) -> None:
+    root = make_log(tmp_path, encoders=text)
+    expected = read_by(root, "lines", monkeypatch)
+    monkeypatch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
+    monkeypatch.setattr(csvdir, "LARGE_CHUNK_ROWS", 16)
+    monkeypatch.setattr(csvdir, "_parse_fast", None)  # would fail if called: no chunk refused
+    assert_same_log(read_csv_log(root), expected)
+
+
+@pytest.mark.parametrize(
     ("first", "why"),
     [("0.0,7,8,\n", "a trailing comma"), ("0.0,7,8,9\n", "a fourth field")],
 )
