@@ -879,6 +879,18 @@ def test_pandas_reads_every_line_ending_as_the_line_reader(
     assert_same_log(read_csv_log(root), expected)
 
 
+def test_a_lone_carriage_return_is_the_same_error_through_pandas(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """pandas ends lines at LF only here: two rows joined by a CR alone are one bad line."""
+    root = make_log(tmp_path, encoders=PLAIN.replace("\n5.25,", "\r5.25,"))
+    expected = log_error(root)
+    monkeypatch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
+    monkeypatch.setattr(csvdir, "LARGE_CHUNK_ROWS", 4)
+    assert log_error(root) == expected
+    assert "line 22: 5 fields, but the header has 3" in expected
+
+
 @pytest.mark.parametrize(
     ("first", "why"),
     [("0.0,7,8,\n", "a trailing comma"), ("0.0,7,8,9\n", "a fourth field")],
