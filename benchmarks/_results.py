@@ -1,4 +1,4 @@
-"""Where a benchmark's figures go: printed always, written only when asked.
+"""Where a benchmark's figures go (printed always, written only when asked), and a timer.
 
 ``--write`` writes them to the script's file in ``benchmarks/results/`` (what
 ``table.py`` reads), ``--json PATH`` to a file of your choice; without either nothing
@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import statistics
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -32,3 +36,23 @@ def write_results(target: Path | None, results: Any, indent: str = "") -> None:
     target.parent.mkdir(parents=True, exist_ok=True)
     target.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     print(f"{indent}figures written to {target}")
+
+
+def timed_runs(fn: Callable[[], object], repeats: int) -> dict[str, float]:
+    """Median, min and max seconds of ``repeats`` runs (after one warm-up), and the
+    1-minute load average before and after."""
+    fn()
+    load_before = os.getloadavg()[0]
+    seconds = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        seconds.append(time.perf_counter() - t0)
+    return {
+        "median_s": statistics.median(seconds),
+        "min_s": min(seconds),
+        "max_s": max(seconds),
+        "load1_before": load_before,
+        "load1_after": os.getloadavg()[0],
+        "runs": repeats,
+    }

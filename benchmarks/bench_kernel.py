@@ -26,11 +26,11 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import statistics
 import sys
 import time
 
 import numpy as np
+from _results import timed_runs
 
 from odocov.params import load_params
 from odocov.propagation.kinematics import BlockReckoning, Integration
@@ -107,15 +107,6 @@ def _compiled() -> object:
     return reckon
 
 
-def _median(fn: object, repeats: int) -> tuple[float, float, float]:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()  # type: ignore[operator]
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), min(times), max(times)
-
-
 #: glibc gives the freed top of its heap back to the system after each large temporary,
 #: so in a process like this one every numpy pass over a (10, block) array pays page
 #: faults (5.7 s instead of 3.1 s here); a replay does not meet it (85 000 faults in all
@@ -137,9 +128,13 @@ def main() -> None:
     n0 = float(params.counts_per_revolution)
     nr, nl = _counts(args.steps)
     print(f"ten dead reckonings (arc) of {args.steps:,} steps, median of {args.repeats} (min-max)")
-    print(f"  load before {os.getloadavg()[0]:.2f}")
-    t, lo, hi = _median(lambda: _numpy(rows, n0, nr, nl), args.repeats)
-    print(f"  odocov (numpy)     {t:6.2f} s ({lo:.2f}-{hi:.2f})")
+    ends: dict[str, np.ndarray] = {}  # each way's answer, from its last timed run
+
+    def by_numpy() -> None:
+        ends["numpy"] = _numpy(rows, n0, nr, nl)
+
+    t = timed_runs(by_numpy, args.repeats)
+    print(f"  odocov (numpy)     {_spread(t)}")
     try:
         start = time.perf_counter()
         kernel = _compiled()
@@ -150,8 +145,12 @@ def main() -> None:
     start = time.perf_counter()
     kernel(rows, scale, nr[:10], nl[:10])  # type: ignore[operator]
     compiled = time.perf_counter() - start
-    tc, lo, hi = _median(lambda: kernel(rows, scale, nr, nl), args.repeats)  # type: ignore[operator]
-    print(f"  numba loop         {tc:6.2f} s ({lo:.2f}-{hi:.2f}) = {t / tc:.1f}x faster;"
+
+    def by_loop() -> None:
+        ends["loop"] = kernel(rows, scale, nr, nl)  # type: ignore[operator]
+
+    tc = timed_runs(by_loop, args.repeats)
+    print(f"  numba loop         {_spread(tc)} = {t['median_s'] / tc['median_s']:.1f}x faster;"
           f" import {imported:.2f} s, first call's compilation {compiled:.2f} s")  # fmt: skip
     headings = np.cumsum(np.full(1 << 16, 1e-3))  # smooth angles, in cache-sized blocks
     start = time.perf_counter()
@@ -159,13 +158,15 @@ def main() -> None:
         np.cos(headings), np.sin(headings)
     trig = time.perf_counter() - start
     print(f"  numpy's cos and sin of as many smooth headings alone: {trig:.2f} s")
-    a = _numpy(rows, n0, nr, nl)
-    b = kernel(rows, scale, nr, nl)  # type: ignore[operator]
     rr, rl, _ = params.nominal
     path = float(np.sum(0.5 * scale * (rr * nr + rl * nl)))
-    gap = float(np.max(np.abs(a - b))) / path
+    gap = float(np.max(np.abs(ends["numpy"] - ends["loop"]))) / path
     print(f"  the two agree to {gap:.1e} of the path length ({path:.0f} m)")
-    print(f"  load after {os.getloadavg()[0]:.2f}")
+    print(f"  load {t['load1_before']:.2f} before, {tc['load1_after']:.2f} after")
+
+
+def _spread(r: dict[str, float]) -> str:
+    return f"{r['median_s']:6.2f} s ({r['min_s']:.2f}-{r['max_s']:.2f})"
 
 
 if __name__ == "__main__":

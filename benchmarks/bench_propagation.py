@@ -18,15 +18,11 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import platform
-import statistics
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from _results import add_output_options, output_path, write_results
+from _results import add_output_options, output_path, timed_runs, write_results
 
 from odocov.params import ModelForm, ModelUncertainty, RobotParams
 from odocov.propagation import Integration, Method, default_integration, make_propagator, propagate
@@ -52,26 +48,6 @@ def _counts(steps: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarra
     base = 4.0 + np.cumsum(rng.normal(0, 0.05, steps)).clip(-3, 3)
     turn = 2.0 * np.sin(np.arange(steps) / 5000.0)
     return np.round(base + turn), np.round(base - turn)
-
-
-def _runs(fn: Callable[[], object], repeats: int) -> dict[str, float]:
-    """Median, min and max seconds of ``repeats`` runs (after one warm-up), and the
-    1-minute load average before and after."""
-    fn()
-    load_before = os.getloadavg()[0]
-    seconds = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        seconds.append(time.perf_counter() - t0)
-    return {
-        "median_s": statistics.median(seconds),
-        "min_s": min(seconds),
-        "max_s": max(seconds),
-        "load1_before": load_before,
-        "load1_after": os.getloadavg()[0],
-        "runs": repeats,
-    }
 
 
 def _rate(steps: int, r: dict[str, float]) -> str:
@@ -129,12 +105,12 @@ def main() -> None:
     runs = [(m, default_integration(m)) for m in Method] + [(Method.EXACT, Integration.EULER)]
     for method, scheme in runs:
         name = f"{method.value} {scheme.value}"
-        t_end = _runs(
+        t_end = timed_runs(
             lambda m=method, s=scheme: propagate(nr, nl, p, method=m, integration=s),
             args.repeats,
         )
         every = np.arange(args.steps + 1)
-        t_all = _runs(
+        t_all = timed_runs(
             lambda m=method, s=scheme, at=every: propagate(
                 nr, nl, p, method=m, integration=s, at=at
             ),
@@ -148,7 +124,7 @@ def main() -> None:
 
     # What the headings' cosine and sine alone cost, for the same number of steps.
     heading = np.cumsum((nr - nl) * 1e-4)
-    trig = _runs(lambda: (np.cos(heading), np.sin(heading)), args.repeats)
+    trig = timed_runs(lambda: (np.cos(heading), np.sin(heading)), args.repeats)
     share = trig["median_s"] / results["batch_exact_arc_endpoint"]["median_s"]  # type: ignore[index]
     print(f"  cos and sin of {args.steps:,} headings: {trig['median_s'] * 1e3:.0f} ms"
           f" ({trig['min_s'] * 1e3:.0f}-{trig['max_s'] * 1e3:.0f}), {100 * share:.0f} % of"
@@ -165,7 +141,7 @@ def main() -> None:
             for a, b in zip(sr, sl, strict=True):
                 step(a, b)
 
-        r = _runs(run, args.repeats)
+        r = timed_runs(run, args.repeats)
         us = r["median_s"] / args.stream_steps * 1e6
         low, high = (r[k] / args.stream_steps * 1e6 for k in ("min_s", "max_s"))
         print(f"  {method.value} {default_integration(method).value:8s} {us:5.2f} us per step"
@@ -175,8 +151,8 @@ def main() -> None:
 
     k = args.baseline_steps
     euler = Integration.EULER
-    t_naive = _runs(lambda: _naive_exact(nr[:k], nl[:k], p), args.repeats)
-    t_batch = _runs(lambda: propagate(nr[:k], nl[:k], p, integration=euler), args.repeats)
+    t_naive = timed_runs(lambda: _naive_exact(nr[:k], nl[:k], p), args.repeats)
+    t_batch = timed_runs(lambda: propagate(nr[:k], nl[:k], p, integration=euler), args.repeats)
     naive_c = _naive_exact(nr[:k], nl[:k], p)
     batch_c = propagate(nr[:k], nl[:k], p, integration=euler).cov[0]
     agree = float(np.abs(naive_c - batch_c).max() / np.abs(batch_c).max())
