@@ -192,47 +192,52 @@ def propagate_log(
     if method is Method.PAPER:
         exact = BlockPropagation(params, integration=integration, pose0=pose0, cov0=cov0)
     keeper = _Keeper(track_every, keep_range, check_time)
-    last_t, last_counts = t_start, np.full(2, np.nan)
-    for block in again():
-        check.add(block)
-        steps = grid.add(block)
-        if not grid.started:
-            continue
-        keep, checked = keeper.among(steps, grid.t0)
-        run.add(steps.n_right, steps.n_left, keep)
-        check_keep = [keeper.check_step] if checked and keeper.check_step is not None else []
-        for other in (sigma, exact):
-            if other is not None:
-                other.add(steps.n_right, steps.n_left, check_keep)
-        if len(steps):
-            last_t = float(steps.t_s[-1])
-            last_counts = np.array([steps.n_right[-1], steps.n_left[-1]])
-    check.finish(again)
-    n = grid.steps
-    prop = run.finish(keeper.end(n, last_t, last_counts))
-    check_step = n if keeper.check_step is None else keeper.check_step
-    at_end = [n] if keeper.check_step is None else []  # the check at the endpoint
-    row = int(np.searchsorted(prop.index, check_step))
-    if sigma is None:  # the sigma method has both
-        comparison = prop.comparison(row)
-    else:
-        moments = sigma.finish(at_end)
-        first = prop.take(slice(row, row + 1)) if exact is None else exact.finish(at_end)
-        if first.random_cov is None:
-            raise ValueError("the check needs the exact method's random part")
-        comparison = Comparison(
-            first.cov[0], moments.cov[0] + first.random_cov[0], moments.shift[0]
+    running = [r for r in (run, sigma, exact) if r is not None]
+    try:
+        last_t, last_counts = t_start, np.full(2, np.nan)
+        for block in again():
+            check.add(block)
+            steps = grid.add(block)
+            if not grid.started:
+                continue
+            keep, checked = keeper.among(steps, grid.t0)
+            run.add(steps.n_right, steps.n_left, keep)
+            check_keep = [keeper.check_step] if checked and keeper.check_step is not None else []
+            for other in (sigma, exact):
+                if other is not None:
+                    other.add(steps.n_right, steps.n_left, check_keep)
+            if len(steps):
+                last_t = float(steps.t_s[-1])
+                last_counts = np.array([steps.n_right[-1], steps.n_left[-1]])
+        check.finish(again)
+        n = grid.steps
+        prop = run.finish(keeper.end(n, last_t, last_counts))
+        check_step = n if keeper.check_step is None else keeper.check_step
+        at_end = [n] if keeper.check_step is None else []  # the check at the endpoint
+        row = int(np.searchsorted(prop.index, check_step))
+        if sigma is None:  # the sigma method has both
+            comparison = prop.comparison(row)
+        else:
+            moments = sigma.finish(at_end)
+            first = prop.take(slice(row, row + 1)) if exact is None else exact.finish(at_end)
+            if first.random_cov is None:
+                raise ValueError("the check needs the exact method's random part")
+            comparison = Comparison(
+                first.cov[0], moments.cov[0] + first.random_cov[0], moments.shift[0]
+            )
+        track = None
+        if track_every is not None:
+            track = unique_indices(np.append(np.arange(0, n + 1, track_every), n))
+        return Kept(
+            steps=n,
+            prop=prop,
+            t_s=np.concatenate(keeper.t),
+            counts=np.concatenate(keeper.counts),
+            marks=grid.marks,
+            track=track,
+            check_step=check_step,
+            check=comparison,
         )
-    track = None
-    if track_every is not None:
-        track = unique_indices(np.append(np.arange(0, n + 1, track_every), n))
-    return Kept(
-        steps=n,
-        prop=prop,
-        t_s=np.concatenate(keeper.t),
-        counts=np.concatenate(keeper.counts),
-        marks=grid.marks,
-        track=track,
-        check_step=check_step,
-        check=comparison,
-    )
+    finally:  # stops the sigma points' worker threads of a run given up (none after finish)
+        for reckoning in running:
+            reckoning.close()

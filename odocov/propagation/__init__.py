@@ -208,9 +208,9 @@ class BlockPropagation:
         nl = np.ascontiguousarray(n_left, dtype=np.float64).reshape(-1)
         if nr.shape != nl.shape:
             raise ValueError(f"n_right and n_left differ in length: {nr.shape[0]} vs {nl.shape[0]}")
-        self._reblock.add(nr, nl, keep)
-        if self._sigma is not None:
+        if self._sigma is not None:  # first: on a long run it goes on in a worker thread
             self._sigma.add(nr, nl, keep)
+        self._reblock.add(nr, nl, keep)
 
     def finish(self, keep: npt.ArrayLike = ()) -> Propagation:
         """The poses and covariances at the kept poses, in increasing k.
@@ -237,6 +237,11 @@ class BlockPropagation:
         if self._sigma is None:
             return result
         return _with_moments(result, self._sigma.finish(keep))
+
+    def close(self) -> None:
+        """Stop the sigma points' worker thread of a run given up; harmless after finish."""
+        if self._sigma is not None:
+            self._sigma.close()
 
     def _keep_start(self, keep: IndexArray) -> None:
         """X_0 and C_0 at the kept poses k = 0."""

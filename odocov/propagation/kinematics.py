@@ -40,13 +40,16 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Callable
-from typing import Generic, NamedTuple, TypeVar, overload
+from typing import TYPE_CHECKING, Generic, NamedTuple, TypeVar, overload
 
 import numpy as np
 import numpy.typing as npt
 
 from odocov.angles import wrap_angle
 from odocov.params import ModelForm, ModelUncertainty
+
+if TYPE_CHECKING:
+    from odocov.propagation._background import InOrder
 
 __all__ = [
     "BlockReckoning",
@@ -351,6 +354,9 @@ class BlockReckoning:
         relative: give the differences of rows 1.. from row 0 (summed step by step, so
             the small differences keep their digits) instead of the poses.
         max_elements: parameter sets x steps of one block.
+        threads: once the run is long (THREAD_AFTER_STEPS) and a second processor is
+            there, work the blocks on worker threads (:mod:`odocov.propagation._background`;
+            the same numbers). Off where the caller runs threads of its own.
     """
 
     def __init__(
@@ -362,6 +368,7 @@ class BlockReckoning:
         *,
         relative: bool = False,
         max_elements: int = RECKON_ELEMENTS,
+        threads: bool = False,
     ) -> None:
         from odocov.propagation._reblock import Reblocker  # (it imports nothing of this module)
 
@@ -376,14 +383,27 @@ class BlockReckoning:
         self._poses: list[FloatArray] = []  # (R, k, 3) at the kept poses
         block = max(1, max_elements // rows.shape[0])
         self._reblock = Reblocker(block, self._block)
+        self._threads = threads
+        self._workers: InOrder | None = None
 
     def add(self, n_right: FloatArray, n_left: FloatArray, keep: npt.ArrayLike = ()) -> None:
         """The next steps' counts, and the poses among them to keep (increasing k)."""
+        if self._threads and self._workers is None:
+            from odocov.propagation import _background as bg
+
+            if self._reblock.steps + n_right.shape[0] > bg.THREAD_AFTER_STEPS:
+                self._threads = bg.second_core()
+                self._workers = (
+                    bg.InOrder(bg.THREADS, "odocov-reckoning") if self._threads else None
+                )
         self._reblock.add(n_right, n_left, keep)
 
     def finish(self, keep: npt.ArrayLike = ()) -> tuple[IndexArray, FloatArray]:
         """(k (K,), poses or differences (R or R - 1, K, 3)) at the kept poses, in order."""
         left = self._reblock.finish(keep)
+        if self._workers is not None:
+            self._workers.drain()
+            self._workers = None
         if left.size:  # X_0 of a run without steps
             self._keep_poses(left, np.zeros((2, self.rr.shape[0], left.shape[0])), 0.0, 0.0)
         index = np.concatenate(self._index) if self._index else np.zeros(0, dtype=np.intp)
@@ -410,27 +430,73 @@ class BlockReckoning:
         self._index.append(index)
         self._poses.append(poses)
 
+    def close(self) -> None:
+        """Stop the worker threads of a run given up (no results); harmless otherwise."""
+        if self._workers is not None:
+            self._workers.close()
+            self._workers = None
+
     def _block(self, start: int, nr: FloatArray, nl: FloatArray, keep: IndexArray) -> None:
-        scale, rr, rl, b = self.scale, self.rr, self.rl, self.b
         # Cumulative counts before each step, summed in order (exact for integer counts).
         cum_r = np.cumsum(np.concatenate(([self._cum[0]], nr)))
         cum_l = np.cumsum(np.concatenate(([self._cum[1]], nl)))
+        self._cum = (float(cum_r[-1]), float(cum_l[-1]))
+        steps = keep - start - 1  # -1: X_start itself, before the block
+
+        def done(moves: _Moves) -> None:
+            self._sum_in(moves, keep, steps, cum_r[keep - start], cum_l[keep - start])
+
+        if self._workers is None:
+            done(self._moves(cum_r, nr, nl, cum_l, steps))
+        else:
+            self._workers.put(self._moves, (cum_r, nr, nl, cum_l, steps), done)
+
+    def _moves(
+        self,
+        cum_r: FloatArray,
+        nr: FloatArray,
+        nl: FloatArray,
+        cum_l: FloatArray,
+        steps: IndexArray,
+    ) -> _Moves:
+        """A block's moves: its x and y sums, and the sums up to each kept step inside it."""
+        scale, rr, rl, b = self.scale, self.rr, self.rl, self.b
         a_r, a_l = scale * nr, scale * nl
         heading = heading_at(self.h0, rr, rl, b, scale * cum_r[:-1], scale * cum_l[:-1])
         s_r, s_l = rr * a_r, rl * a_l
         dx, dy = displacement(0.5 * (s_r + s_l), (s_r - s_l) / b, heading, self.integration)
         if self.relative:
             dx, dy = dx - dx[0], dy - dy[0]
+        inside = steps[steps >= 0]
+        upto = [np.cumsum(inc, axis=1)[:, inside] for inc in (dx, dy)] if steps.size else []
+        return _Moves(dx.sum(axis=1, keepdims=True), dy.sum(axis=1, keepdims=True), upto)
+
+    def _sum_in(
+        self,
+        moves: _Moves,
+        keep: IndexArray,
+        steps: IndexArray,
+        cum_r: FloatArray,
+        cum_l: FloatArray,
+    ) -> None:
+        """Add a block's moves to the run's, in the order of the blocks."""
         if keep.size:
-            steps = keep - start - 1  # -1: X_start itself, before the block
             inside = steps >= 0
             xy = np.repeat(self._xy, keep.shape[0], axis=2)
-            for j, inc in enumerate((dx, dy)):
-                xy[j][:, inside] += np.cumsum(inc, axis=1)[:, steps[inside]]
-            self._keep_poses(keep, xy, cum_r[keep - start], cum_l[keep - start])
-        self._xy[0] += dx.sum(axis=1, keepdims=True)
-        self._xy[1] += dy.sum(axis=1, keepdims=True)
-        self._cum = (float(cum_r[-1]), float(cum_l[-1]))
+            for j, upto in enumerate(moves.upto):
+                xy[j][:, inside] += upto
+            self._keep_poses(keep, xy, cum_r, cum_l)
+        self._xy[0] += moves.x
+        self._xy[1] += moves.y
+
+
+class _Moves(NamedTuple):
+    """A block's dead-reckoned moves (rows: parameter sets): x, y (R, 1) summed over the
+    block, and (2, R, K) summed up to each of its K kept steps (none: empty)."""
+
+    x: FloatArray
+    y: FloatArray
+    upto: list[FloatArray]
 
 
 def dead_reckon(

@@ -189,16 +189,26 @@ class SigmaReckoning:
         rows = np.vstack((nominal, nominal + sigma_points(params.cov_params)))
         heading0 = float(np.asarray(pose0, dtype=np.float64).reshape(3)[2])
         self._reckoning = BlockReckoning(
-            rows, params.counts_per_revolution, integration, heading0, relative=True
-        )
+            rows, params.counts_per_revolution, integration, heading0, relative=True,
+            threads=True,
+        )  # fmt: skip
 
     def add(self, n_right: FloatArray, n_left: FloatArray, keep: npt.ArrayLike = ()) -> None:
-        """The next steps' counts, and the poses among them to keep (increasing k)."""
+        """The next steps' counts, and the poses among them to keep (increasing k).
+
+        A long run's blocks are worked on by worker threads
+        (:mod:`odocov.propagation._background`): the arrays must not change after this
+        call (as for any block fed).
+        """
         self._reckoning.add(n_right, n_left, keep)
 
     def finish(self, keep: npt.ArrayLike = ()) -> SigmaMoments:
         """The mean shift and C_eps at the kept poses, in increasing k."""
         return _moments(self._reckoning.finish(keep)[1])
+
+    def close(self) -> None:
+        """Stop the worker threads of a run given up; harmless after :meth:`finish`."""
+        self._reckoning.close()
 
 
 class SigmaPropagator(ExactPropagator):
