@@ -604,6 +604,7 @@ def _parse_large(layout: _Layout, stream: BinaryIO, first_line: int) -> Iterator
     pandas (int64 when every cell is whole digits) and checked as numpy's are.
     """
     import csv
+    from concurrent.futures import ThreadPoolExecutor
 
     import pandas as pd  # (0.2 s to import: only for files this long)
 
@@ -622,15 +623,19 @@ def _parse_large(layout: _Layout, stream: BinaryIO, first_line: int) -> Iterator
         na_values=[""],
     )
     line = first_line
-    with chunks:
+    # pandas parses the next chunk on a worker thread (its tokenizer lets go of the GIL)
+    # while this one is checked; one chunk at a time, so the chunks come in order.
+    with chunks, ThreadPoolExecutor(1, thread_name_prefix="odocov-csv") as ahead:
+        parsing = ahead.submit(next, chunks, None)
         while True:
             try:
-                frame = next(chunks)
-            except StopIteration:
-                return
+                frame = parsing.result()
             except (ValueError, OverflowError):  # pandas' ParserError is a ValueError
                 yield None
                 return
+            if frame is None:
+                return
+            parsing = ahead.submit(next, chunks, None)
             values = _checked(layout, {name: frame[name].to_numpy() for name in frame.columns})
             if values is None:
                 yield None
