@@ -39,6 +39,7 @@ from typing import Any, Generic, TypeVar
 
 import numpy as np
 
+from odocov._cpus import usable_cpus
 from odocov.errors import OdocovError
 from odocov.guard import check_log_values, check_run_finite, collected_warnings
 from odocov.io import MissingLog, ReadOptions, find_logs, import_reader, log_kind, read_log
@@ -93,10 +94,7 @@ PARALLEL_FROM_BYTES = 32 << 20
 
 def default_jobs() -> int:
     """The number of CPU cores this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
+    return usable_cpus()
 
 
 def _log_bytes(path: Path) -> int:

@@ -20,7 +20,6 @@ the normality test, the p-values and the figures; the mean and covariance use al
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -29,6 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from odocov._arrays import step_indices
+from odocov._cpus import usable_cpus
 from odocov.montecarlo.kernel import (
     BlockPlan,
     ModelNoise,
@@ -62,10 +62,7 @@ KEEP_RUNS = 1_000_000
 
 def default_threads() -> int:
     """The CPU cores this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
+    return usable_cpus()
 
 
 def symmetric_root(cov: npt.ArrayLike) -> FloatArray:

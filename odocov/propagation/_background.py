@@ -13,11 +13,14 @@ are those of the blocks worked one after another in its own thread. At most
 from __future__ import annotations
 
 import contextvars
-import os
 from collections import deque
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+from odocov._cpus import usable_cpus
+
+if TYPE_CHECKING:
+    from concurrent.futures import Future
 
 __all__ = ["DEPTH", "THREADS", "THREAD_AFTER_STEPS", "InOrder", "second_core"]
 
@@ -28,15 +31,14 @@ THREAD_AFTER_STEPS = 1 << 16
 #: Worker threads of one reckoning.
 THREADS = 2
 #: Blocks handed to the workers and not yet taken back; the caller waits beyond that.
+#: Enough for the caller to run ahead by more than one piece of a log read in blocks
+#: (65 536 steps, ten blocks of the sigma points); about 7 MB of cumulative counts.
 DEPTH = 64
 
 
 def second_core() -> bool:
     """Whether this process may run on more than one processor."""
-    try:
-        return len(os.sched_getaffinity(0)) > 1
-    except AttributeError:  # not on Linux
-        return (os.cpu_count() or 1) > 1
+    return usable_cpus() > 1
 
 
 class InOrder:
@@ -53,6 +55,8 @@ class InOrder:
     """
 
     def __init__(self, threads: int = THREADS, name: str = "odocov") -> None:
+        from concurrent.futures import ThreadPoolExecutor  # (only for a long run)
+
         self._pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix=name)
         self._waiting: deque[tuple[Future[Any], Callable[[Any], None]]] = deque()
 
