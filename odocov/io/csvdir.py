@@ -15,18 +15,18 @@ note; the same time with different values is an error (:func:`odocov.log.dedupe`
 Errors name the file, the physical line (1 = the first line of the file) and the
 column, in one line.
 
-How a table is read: numpy's C parser (``np.loadtxt``) with typed columns does the
-work, on ASCII text only. A file of plain rows (:data:`WHOLE_FILE_BYTES` or more, no
-comment, no blank line) is given to it whole (:func:`_parse_file`); a longer one
-(above :data:`WHOLE_FILE_MAX_BYTES`) whose columns are all wanted goes to pandas' C
-parser in chunks of rows (:func:`_parse_large`: it reads a named file twice as fast as
-numpy reads bytes), until a chunk is refused; otherwise, and from such a chunk on, the
-bytes come in blocks of whole lines (:data:`BLOCK_BYTES`), so memory stays near the
-size of the numbers (:func:`_parse_fast`). When numpy refuses a block, or finds a
-value the format does not allow, the block is read again line by line
+How a table is read: numpy's C parser (``np.loadtxt``) with typed columns does the work,
+on ASCII text only. A file of plain rows (:data:`WHOLE_FILE_BYTES` or more, no comment,
+no blank line) is given to it whole (:func:`_parse_file`); a longer one (above
+:data:`WHOLE_FILE_MAX_BYTES`) whose columns are all wanted goes to pandas' C parser in
+segments of whole lines, two at a time on worker threads (:func:`_parse_large`: it
+parses bytes twice as fast as numpy), until a segment is refused; otherwise, and from
+such a segment on, the bytes come in blocks of whole lines (:data:`BLOCK_BYTES`), so
+memory stays near the size of the numbers (:func:`_parse_fast`). When numpy refuses a
+block, or finds a value the format does not allow, the block is read again line by line
 (:func:`_parse_lines`, the reference reader), which gives the exact message or the
-values (e.g. empty cells where they are allowed). Only regular files are read: a
-FIFO, a device or a directory in the place of a table is refused without waiting on it.
+values (e.g. empty cells where they are allowed). Only regular files are read: a FIFO, a
+device or a directory in the place of a table is refused without waiting on it.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ import io
 import math
 import os
 import re
+from collections import deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +46,7 @@ from typing import Any, BinaryIO
 import numpy as np
 import numpy.typing as npt
 
+from odocov._cpus import usable_cpus
 from odocov._files import file_kind
 from odocov.errors import LogFormatError
 from odocov.io.options import CountsMode, ReadOptions
@@ -88,15 +90,16 @@ BLOCK_BYTES = 1 << 23
 #: parses them a third faster, after a start-up that costs more than that below.
 WHOLE_FILE_BYTES = 1 << 20
 #: Files up to this size are given to numpy whole when they are plain rows; longer ones
-#: are read in pieces (:data:`LARGE_CHUNK_ROWS`, :data:`BLOCK_BYTES`), so that memory
+#: are read in pieces (:data:`LARGE_SEGMENT_BYTES`, :data:`BLOCK_BYTES`), so that memory
 #: stays bounded however long the log.
 WHOLE_FILE_MAX_BYTES = 1 << 26
-#: Files above :data:`WHOLE_FILE_MAX_BYTES` are parsed by pandas' C parser in chunks of
-#: this many rows when they are plain rows: it reads a named file about twice as fast as
-#: numpy reads blocks of bytes, and its import (0.2 s) pays from there. Larger chunks
-#: were slower on a 10 M-row file (1.4 s at 2^16 and 2^17 rows, 1.7-2.9 s at 2^18-2^20:
-#: the spool file's writes of the larger arrays took up to ten times as long).
-LARGE_CHUNK_ROWS = 1 << 16
+#: Files above :data:`WHOLE_FILE_MAX_BYTES` are parsed by pandas' C parser in segments of
+#: about this many bytes (whole lines) when they are plain rows, two at a time on worker
+#: threads: it parses bytes about twice as fast as numpy, and its import (0.2 s) pays
+#: from there. 2 MB is about 60 000 rows of ``t,left,right``; 1 MB segments took as long
+#: on a 10 M-row file, 512 kB ones a fifth longer (fixed costs), and larger arrays slowed
+#: the spool file's writes before (up to ten times, from 2^18 rows a block).
+LARGE_SEGMENT_BYTES = 1 << 21
 #: Counters written with a decimal point or an exponent are exact only below this.
 FLOAT_INTEGER_LIMIT = 2**53
 
@@ -556,13 +559,11 @@ def _parse_file(
 
 def _large_plain(layout: _Layout, header: _Header, size: int) -> bool:
     """Whether a file goes to :func:`_parse_large`: longer than :data:`WHOLE_FILE_MAX_BYTES`,
-    ASCII up to its header, every column wanted, and a first row of the header's width."""
+    ASCII up to its header, and every column wanted."""
     return (
         size > WHOLE_FILE_MAX_BYTES
         and header.ascii
         and len(layout.used) == len(layout.header)
-        and _first_row_fits(layout, header.rest)
-        and os.path.isdir(_REOPEN)
     )
 
 
@@ -582,67 +583,91 @@ def _line_offset(stream: BinaryIO, start: int, lines: int) -> int:
     return offset
 
 
-def _first_row_fits(layout: _Layout, rest: bytes) -> bool:
-    """Whether the first line after the header has the header's fields.
+def _segments(stream: BinaryIO, offset: int) -> Iterator[bytes]:
+    """The file from byte ``offset`` on in pieces of whole lines, about
+    :data:`LARGE_SEGMENT_BYTES` each (the last one as the file ends)."""
+    stream.seek(offset)
+    rest = b""
+    while data := stream.read(LARGE_SEGMENT_BYTES):
+        data = rest + data if rest else data
+        cut = data.rfind(b"\n") + 1
+        if cut:
+            yield data[:cut]
+        rest = data[cut:]
+    if rest:
+        yield rest
 
-    pandas drops extra fields of the first row without an error (it takes them for an
-    index); a later row with another count is an error, one with fewer leaves an empty
-    cell, which the value checks refuse.
-    """
-    first = rest.split(b"\n", 1)[0]
-    return bool(first) and first.count(b",") == len(layout.header) - 1
 
-
-def _parse_large(layout: _Layout, stream: BinaryIO, first_line: int) -> Iterator[_Block | None]:
-    """The rows after line ``first_line - 1`` parsed by pandas, chunk by chunk.
-
-    Every wanted column must be every column of the file (then a row with another number
-    of fields is an error of the parser or an empty cell). Yields None, and stops, at the
-    first chunk pandas refuses or whose values the format does not allow (a comment, a
-    blank line, a bad cell, a count written as a decimal beyond 2^53): the rest of the
-    file from that chunk's first line is then the block reader's. The counts are typed by
-    pandas (int64 when every cell is whole digits) and checked as numpy's are.
-    """
+def _parse_segment(layout: _Layout, data: bytes) -> dict[str, npt.NDArray[Any]] | None:
+    """One segment's rows parsed by pandas and checked, or None where the format does
+    not allow them as pandas reads them (then the block reader reads them)."""
     import csv
-    from concurrent.futures import ThreadPoolExecutor
 
     import pandas as pd  # (0.2 s to import: only for files this long)
 
-    chunks = pd.read_csv(  # no dtype: pandas parses a float column twice as fast unasked
-        f"{_REOPEN}/{stream.fileno()}",
-        header=None,
-        names=[c.name for _, c in layout.used],
-        skiprows=first_line - 1,
-        chunksize=LARGE_CHUNK_ROWS,
-        engine="c",
-        lineterminator="\n",
-        quoting=csv.QUOTE_NONE,
-        index_col=False,
-        skip_blank_lines=False,
-        keep_default_na=False,
-        na_values=[""],
-    )
+    first = data.split(b"\n", 1)[0]
+    if first.count(b",") != len(layout.header) - 1:
+        # pandas would drop the extra fields of a first row without an error (it takes
+        # them for an index); a later row with another count is an error, one with fewer
+        # leaves an empty cell, which the value checks refuse.
+        return None
+    try:
+        frame = pd.read_csv(  # no dtype: pandas parses a float column twice as fast unasked
+            io.BytesIO(data),
+            header=None,
+            names=[c.name for _, c in layout.used],
+            engine="c",
+            lineterminator="\n",
+            quoting=csv.QUOTE_NONE,
+            index_col=False,
+            skip_blank_lines=False,
+            keep_default_na=False,
+            na_values=[""],
+        )
+    except (ValueError, OverflowError):  # pandas' ParserError is a ValueError
+        return None
+    values = _checked(layout, {name: frame[name].to_numpy() for name in frame.columns})
+    lines = data.count(b"\n") + (not data.endswith(b"\n"))
+    return values if values is not None and _rows(values) == lines else None
+
+
+def _parse_large(
+    layout: _Layout, stream: BinaryIO, offset: int, first_line: int
+) -> Iterator[_Block | None]:
+    """The rows from byte ``offset`` (line ``first_line``) on, parsed by pandas in
+    segments of whole lines on worker threads, in order.
+
+    Every wanted column must be every column of the file (then a row with another number
+    of fields is an error of the parser or an empty cell). Yields None, and stops, at the
+    first segment pandas refuses or whose values the format does not allow (a comment, a
+    blank line, a bad cell, a count written as a decimal beyond 2^53): the rest of the
+    file from that segment's first line is then the block reader's. The counts are typed
+    by pandas (int64 when every cell is whole digits) and checked as numpy's are. Two
+    segments are parsed at once where two processors are there (pandas' tokenizer lets go
+    of the GIL), a few ahead of the one handed on, so memory stays bounded.
+    """
+    from concurrent.futures import Future, ThreadPoolExecutor
+
+    workers = min(2, usable_cpus())
+    ahead = ThreadPoolExecutor(workers, thread_name_prefix="odocov-csv")
+    waiting: deque[Future[dict[str, npt.NDArray[Any]] | None]] = deque()
+    segments = _segments(stream, offset)
     line = first_line
-    # pandas parses the next chunk on a worker thread (its tokenizer lets go of the GIL)
-    # while this one is checked; one chunk at a time, so the chunks come in order.
-    with chunks, ThreadPoolExecutor(1, thread_name_prefix="odocov-csv") as ahead:
-        parsing = ahead.submit(next, chunks, None)
+    try:
         while True:
-            try:
-                frame = parsing.result()
-            except (ValueError, OverflowError):  # pandas' ParserError is a ValueError
-                yield None
+            while len(waiting) < 2 * workers and (data := next(segments, None)) is not None:
+                waiting.append(ahead.submit(_parse_segment, layout, data))
+            if not waiting:
                 return
-            if frame is None:
-                return
-            parsing = ahead.submit(next, chunks, None)
-            values = _checked(layout, {name: frame[name].to_numpy() for name in frame.columns})
+            values = waiting.popleft().result()
             if values is None:
                 yield None
                 return
             rows = _rows(values)
             yield _Block(values, rows, line, None)
             line += rows
+    finally:
+        ahead.shutdown(cancel_futures=True)
 
 
 # --- tables ---------------------------------------------------------------------------------
@@ -674,7 +699,7 @@ def _table_blocks(path: Path, table: Sequence[_Column]) -> Iterator[tuple[_Layou
             yield layout, whole
         elif _large_plain(layout, header, size):
             resume = None
-            for chunk in _parse_large(layout, stream, line):
+            for chunk in _parse_large(layout, stream, header.offset, line):
                 if chunk is None:  # the block reader goes on from this chunk's first line
                     resume = _line_offset(stream, header.offset, line - header.first_line)
                     break

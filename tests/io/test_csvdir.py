@@ -755,9 +755,9 @@ TRICKY = (
 )
 PLAIN = "t,left,right\n" + "".join(f"{k * 0.25},{7 + k},{8 + 2 * k}\n" for k in range(40))
 
-#: How a table is read: numpy on the whole file, pandas in chunks (a long file; here
-#: of two rows, so that a refused chunk hands the rest to the blocks mid-file), numpy
-#: block by block, line by line.
+#: How a table is read: numpy on the whole file, pandas in segments (a long file; here
+#: of a row or two, so that a refused segment hands the rest to the blocks mid-file),
+#: numpy block by block, line by line.
 PATHS = ("whole", "large", "blocks", "lines")
 
 
@@ -767,7 +767,7 @@ def read_by(root: Path, path: str, monkeypatch: pytest.MonkeyPatch) -> Log:
         patch.setattr(csvdir, "WHOLE_FILE_BYTES", 0)
         if path == "large":
             patch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
-            patch.setattr(csvdir, "LARGE_CHUNK_ROWS", 2)
+            patch.setattr(csvdir, "LARGE_SEGMENT_BYTES", 16)
         if path in ("blocks", "lines"):
             patch.setattr(csvdir, "_parse_file", lambda *_: None)
         if path == "lines":
@@ -817,19 +817,20 @@ def test_a_plain_file_is_read_whole_by_numpy(
     assert len(read_csv_log(root).wheels) == 40
 
 
-def test_a_long_plain_file_is_read_by_pandas_in_chunks(
+def test_a_long_plain_file_is_read_by_pandas_in_segments(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Above WHOLE_FILE_MAX_BYTES plain rows go to pandas chunk by chunk (the blocks are
-    not read), and come out as the line reader gives them: types, values, lines."""
+    """Above WHOLE_FILE_MAX_BYTES plain rows go to pandas segment by segment, two at a
+    time on threads (the blocks are not read), and come out as the line reader gives
+    them, in order: types, values, lines."""
     root = make_log(tmp_path, encoders=PLAIN)
     expected = read_by(root, "lines", monkeypatch)
     monkeypatch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
-    monkeypatch.setattr(csvdir, "LARGE_CHUNK_ROWS", 7)
+    monkeypatch.setattr(csvdir, "LARGE_SEGMENT_BYTES", 64)
     monkeypatch.setattr(csvdir, "_parse_fast", None)  # would fail if called
     monkeypatch.setattr(csvdir, "_parse_lines", None)
     log = read_csv_log(root)
-    assert isinstance(log.wheels, WheelStream)  # 40 rows in 6 chunks
+    assert isinstance(log.wheels, WheelStream)  # 40 rows in 7 segments
     assert_same_log(log, expected)
 
 
@@ -838,19 +839,19 @@ def test_a_long_plain_file_is_read_by_pandas_in_chunks(
     [
         ("\n5.0,27,48 # a comment\n", True),
         ("\n5.0,27,48\n\n  \n# between\n", True),
-        ("\n5.0,27.0,48\n", False),  # pandas takes the chunk's counts as floats: checked
+        ("\n5.0,27.0,48\n", False),  # pandas takes the segment's counts as floats: checked
     ],
     ids=["comment", "blank-lines", "decimal-count"],
 )
-def test_a_refused_chunk_hands_the_rest_to_the_blocks(
+def test_a_refused_segment_hands_the_rest_to_the_blocks(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, lines: str, refused: bool
 ) -> None:
-    """A chunk pandas refuses is read again by the blocks from its first line on: the
+    """A segment pandas refuses is read again by the blocks from its first line on: the
     same log, the same lines, as the line reader gives."""
     root = make_log(tmp_path, encoders=PLAIN.replace("\n5.0,27,48\n", lines))
     expected = read_by(root, "lines", monkeypatch)
     monkeypatch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
-    monkeypatch.setattr(csvdir, "LARGE_CHUNK_ROWS", 4)
+    monkeypatch.setattr(csvdir, "LARGE_SEGMENT_BYTES", 40)  # 3 to 5 rows
     resumed: list[int] = []
     line_offset = csvdir._line_offset
 
@@ -860,7 +861,10 @@ def test_a_refused_chunk_hands_the_rest_to_the_blocks(
 
     monkeypatch.setattr(csvdir, "_line_offset", recorded)
     assert_same_log(read_csv_log(root), expected)
-    assert resumed == ([20] if refused else [])  # 5.0 is row 20 from 0: chunk 5 starts there
+    if refused:  # 5.0 is row 20 from 0: the blocks go on from its segment's first row
+        assert len(resumed) == 1 and 15 <= resumed[0] <= 20
+    else:
+        assert resumed == []
 
 
 @pytest.mark.parametrize(
@@ -874,8 +878,8 @@ def test_pandas_reads_every_line_ending_as_the_line_reader(
     root = make_log(tmp_path, encoders=text)
     expected = read_by(root, "lines", monkeypatch)
     monkeypatch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
-    monkeypatch.setattr(csvdir, "LARGE_CHUNK_ROWS", 16)
-    monkeypatch.setattr(csvdir, "_parse_fast", None)  # would fail if called: no chunk refused
+    monkeypatch.setattr(csvdir, "LARGE_SEGMENT_BYTES", 160)
+    monkeypatch.setattr(csvdir, "_parse_fast", None)  # would fail if called: no segment refused
     assert_same_log(read_csv_log(root), expected)
 
 
@@ -886,7 +890,7 @@ def test_a_lone_carriage_return_is_the_same_error_through_pandas(
     root = make_log(tmp_path, encoders=PLAIN.replace("\n5.25,", "\r5.25,"))
     expected = log_error(root)
     monkeypatch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
-    monkeypatch.setattr(csvdir, "LARGE_CHUNK_ROWS", 4)
+    monkeypatch.setattr(csvdir, "LARGE_SEGMENT_BYTES", 40)
     assert log_error(root) == expected
     assert "line 22: 5 fields, but the header has 3" in expected
 
@@ -907,6 +911,32 @@ def test_pandas_never_sees_a_first_row_wider_than_the_header(
     ), why
 
 
+@pytest.mark.parametrize("segment_bytes", [8, 16, 24, 40, 64])
+def test_pandas_never_sees_a_segment_whose_first_row_is_wider(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, segment_bytes: int
+) -> None:
+    """A wide row mid-file, the first of a segment or not: the line reader's message."""
+    root = make_log(tmp_path, encoders=PLAIN.replace("\n5.0,27,48\n", "\n5.0,27,48,9\n"))
+    expected = log_error(root)
+    assert "line 22: 4 fields, but the header has 3" in expected
+    monkeypatch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
+    monkeypatch.setattr(csvdir, "LARGE_SEGMENT_BYTES", segment_bytes)
+    assert log_error(root) == expected
+
+
+def test_segments_are_whole_lines_and_the_whole_file(tmp_path: Path) -> None:
+    """Cut anywhere, the segments end at line ends (the last as the file ends) and join
+    to the file again; a line longer than a segment is not cut."""
+    text = b"a,b\n" + b"".join(b"%d,%d\n" % (k, k * k) for k in range(300)) + b"9" * 50
+    (tmp_path / "f").write_bytes(text)
+    for size in (1, 7, 64, 1000, 1 << 16):
+        with pytest.MonkeyPatch.context() as patch, open(tmp_path / "f", "rb") as stream:
+            patch.setattr(csvdir, "LARGE_SEGMENT_BYTES", size)
+            parts = list(csvdir._segments(stream, 4))
+        assert b"".join(parts) == text[4:]
+        assert all(p.endswith(b"\n") for p in parts[:-1]) and parts[-1] == b"9" * 50
+
+
 @pytest.mark.parametrize("path", ["blocks", "large"])
 @pytest.mark.parametrize("block_bytes", [1, 13, 1 << 23])
 def test_an_error_after_many_blocks_names_its_line(
@@ -914,9 +944,9 @@ def test_an_error_after_many_blocks_names_its_line(
 ) -> None:
     monkeypatch.setattr(csvdir, "BLOCK_BYTES", block_bytes)
     monkeypatch.setattr(csvdir, "WHOLE_FILE_BYTES", 0)
-    if path == "large":  # chunks of 3 rows; the bad one goes to the blocks
+    if path == "large":  # segments of 2 or 3 rows; the bad one goes to the blocks
         monkeypatch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
-        monkeypatch.setattr(csvdir, "LARGE_CHUNK_ROWS", 3)
+        monkeypatch.setattr(csvdir, "LARGE_SEGMENT_BYTES", 30)
     root = make_log(tmp_path, encoders=TRICKY.replace("\n3.5,17,28,x\n", "\n3.5,17,2 8,x\n"))
     assert log_error(root) == (
         f"{root / 'encoders.csv'}: line 21, column 'right': '2 8' is not a whole count (an integer)"
