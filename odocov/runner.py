@@ -39,7 +39,7 @@ from typing import Any, Generic, TypeVar
 
 import numpy as np
 
-from odocov._cpus import usable_cpus
+from odocov._cpus import one_core_each, usable_cpus
 from odocov.errors import OdocovError
 from odocov.guard import check_log_values, check_run_finite, collected_warnings
 from odocov.io import MissingLog, ReadOptions, find_logs, import_reader, log_kind, read_log
@@ -174,6 +174,7 @@ def _worker_main(conn: Connection, work: Callable[[Any], Any], parent_pid: int) 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's handler came with fork
     _die_with_parent(parent_pid)
+    one_core_each()  # its siblings have the other cores: no threads of its own
     devnull = os.open(os.devnull, os.O_RDWR)
     for fd in (0, 1, 2):  # never hold the terminal or a pipe the user waits on
         os.dup2(devnull, fd)

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from odocov import runner
+from odocov._cpus import spare_cores, usable_cpus
 from odocov.errors import LogFormatError
 from odocov.io import read_log
 from odocov.io.bag.writer import write_bag
@@ -75,6 +76,18 @@ def test_run_in_processes_keeps_the_order(jobs: int) -> None:
     with pytest.raises(ValueError):
         run_in_processes(math.factorial, [3, -1], jobs)  # an error in the work is raised
     assert run_in_processes(math.factorial, [], jobs) == []
+
+
+def _spare(_: int) -> int:
+    return spare_cores()
+
+
+@parallel
+def test_a_pool_s_workers_keep_to_one_core_each() -> None:
+    """A worker of a pool starts no threads of its own (its siblings have the other
+    cores); a process working alone may use all it is given."""
+    assert run_in_processes(_spare, [0, 1, 2], 2) == [1, 1, 1]
+    assert run_in_processes(_spare, [0], 1) == [usable_cpus()]
 
 
 def test_the_runner_gives_what_the_pieces_give(logs: list[Path]) -> None:

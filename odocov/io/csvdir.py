@@ -46,7 +46,7 @@ from typing import Any, BinaryIO
 import numpy as np
 import numpy.typing as npt
 
-from odocov._cpus import usable_cpus
+from odocov._cpus import spare_cores
 from odocov._files import file_kind
 from odocov.errors import LogFormatError
 from odocov.io.options import CountsMode, ReadOptions
@@ -560,11 +560,7 @@ def _parse_file(
 def _large_plain(layout: _Layout, header: _Header, size: int) -> bool:
     """Whether a file goes to :func:`_parse_large`: longer than :data:`WHOLE_FILE_MAX_BYTES`,
     ASCII up to its header, and every column wanted."""
-    return (
-        size > WHOLE_FILE_MAX_BYTES
-        and header.ascii
-        and len(layout.used) == len(layout.header)
-    )
+    return size > WHOLE_FILE_MAX_BYTES and header.ascii and len(layout.used) == len(layout.header)
 
 
 def _line_offset(stream: BinaryIO, start: int, lines: int) -> int:
@@ -648,7 +644,7 @@ def _parse_large(
     """
     from concurrent.futures import Future, ThreadPoolExecutor
 
-    workers = min(2, usable_cpus())
+    workers = min(2, spare_cores())
     ahead = ThreadPoolExecutor(workers, thread_name_prefix="odocov-csv")
     waiting: deque[Future[dict[str, npt.NDArray[Any]] | None]] = deque()
     segments = _segments(stream, offset)

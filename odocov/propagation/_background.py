@@ -17,7 +17,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from odocov._cpus import usable_cpus
+from odocov._cpus import spare_cores
 
 if TYPE_CHECKING:
     from concurrent.futures import Future
@@ -37,8 +37,9 @@ DEPTH = 64
 
 
 def second_core() -> bool:
-    """Whether this process may run on more than one processor."""
-    return usable_cpus() > 1
+    """Whether this process has a processor to spare for threads
+    (:func:`odocov._cpus.spare_cores`: not in a worker of a pool)."""
+    return spare_cores() > 1
 
 
 class InOrder:
