@@ -96,10 +96,10 @@ WHOLE_FILE_MAX_BYTES = 1 << 26
 #: Files above :data:`WHOLE_FILE_MAX_BYTES` are parsed by pandas' C parser in segments of
 #: about this many bytes (whole lines) when they are plain rows, two at a time on worker
 #: threads: it parses bytes about twice as fast as numpy, and its import (0.2 s) pays
-#: from there. 2 MB is about 60 000 rows of ``t,left,right``; 1 MB segments took as long
-#: on a 10 M-row file, 512 kB ones a fifth longer (fixed costs), and larger arrays slowed
-#: the spool file's writes before (up to ten times, from 2^18 rows a block).
-LARGE_SEGMENT_BYTES = 1 << 21
+#: from there. 1 MB is about 30 000 rows of ``t,left,right``; on a 10 M-row file 2 MB
+#: segments took as long and 40-60 MB more memory at the peak (pandas' buffers), 512 kB
+#: ones a fifth longer (each call's fixed costs).
+LARGE_SEGMENT_BYTES = 1 << 20
 #: Counters written with a decimal point or an exponent are exact only below this.
 FLOAT_INTEGER_LIMIT = 2**53
 
