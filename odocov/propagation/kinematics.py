@@ -447,19 +447,22 @@ class BlockReckoning:
             self._sum_in(moves, keep, steps, cum_r[keep - start], cum_l[keep - start])
 
         if self._workers is None:
-            done(self._moves(cum_r, nr, nl, cum_l, steps))
+            done(self._moves(nr, nl, cum_r, cum_l, steps))
         else:
-            self._workers.put(self._moves, (cum_r, nr, nl, cum_l, steps), done)
+            self._workers.put(self._moves, (nr, nl, cum_r, cum_l, steps), done)
 
     def _moves(
         self,
-        cum_r: FloatArray,
         nr: FloatArray,
         nl: FloatArray,
+        cum_r: FloatArray,
         cum_l: FloatArray,
         steps: IndexArray,
     ) -> _Moves:
-        """A block's moves: its x and y sums, and the sums up to each kept step inside it."""
+        """A block's moves: its x and y sums, and the sums up to each kept step inside it
+        (``steps``: the kept poses' steps from the block's first, -1 for its start).
+
+        Depends on its arguments only (it runs on a worker thread on a long run)."""
         scale, rr, rl, b = self.scale, self.rr, self.rl, self.b
         a_r, a_l = scale * nr, scale * nl
         heading = heading_at(self.h0, rr, rl, b, scale * cum_r[:-1], scale * cum_l[:-1])
