@@ -48,6 +48,7 @@ import numpy.typing as npt
 
 from odocov._cpus import spare_cores
 from odocov._files import file_kind
+from odocov._heap import pad_heaps
 from odocov.errors import LogFormatError
 from odocov.io.options import CountsMode, ReadOptions
 from odocov.io.spool import gather
@@ -645,6 +646,7 @@ def _parse_large(
     from concurrent.futures import Future, ThreadPoolExecutor
 
     workers = min(2, spare_cores())
+    pad_heaps()
     ahead = ThreadPoolExecutor(workers, thread_name_prefix="odocov-csv")
     waiting: deque[Future[dict[str, npt.NDArray[Any]] | None]] = deque()
     segments = _segments(stream, offset)

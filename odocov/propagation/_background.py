@@ -18,6 +18,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from odocov._cpus import spare_cores
+from odocov._heap import pad_heaps
 
 if TYPE_CHECKING:
     from concurrent.futures import Future
@@ -58,6 +59,7 @@ class InOrder:
     def __init__(self, threads: int = THREADS, name: str = "odocov") -> None:
         from concurrent.futures import ThreadPoolExecutor  # (only for a long run)
 
+        pad_heaps()  # the threads' heaps would grow and shrink block after block
         self._pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix=name)
         self._waiting: deque[tuple[Future[Any], Callable[[Any], None]]] = deque()
 

@@ -7,6 +7,7 @@ the same run with the threads off (the threshold out of reach), compared bit for
 from __future__ import annotations
 
 import itertools
+import platform
 import random
 import threading
 import time
@@ -17,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
+from odocov import _heap
 from odocov.errors import LogFormatError
 from odocov.io import read_log
 from odocov.params import ModelUncertainty
@@ -206,3 +208,18 @@ def test_one_processor_means_no_thread(monkeypatch: pytest.MonkeyPatch) -> None:
     nr, nl = _counts(steps=5000)
     propagate(nr, nl, PARAMS, method=Method.SIGMA)
     assert not started
+
+
+def test_worker_threads_ask_glibc_for_heap_slack(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Starting the workers pads the heaps (their temporaries would page-fault block after
+    block); glibc takes it, another C library is left alone."""
+    asked: list[int] = []
+
+    def pad() -> bool:
+        asked.append(1)
+        return True
+
+    monkeypatch.setattr(bg, "pad_heaps", pad)
+    bg.InOrder(2, "odocov-test").drain()
+    assert asked == [1]
+    assert _heap.pad_heaps() is (platform.libc_ver()[0] == "glibc")
