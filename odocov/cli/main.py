@@ -19,6 +19,7 @@ are imported when they are run, so ``odocov --help`` loads none of them.
 
 from __future__ import annotations
 
+import _thread
 import contextlib
 import importlib
 import io
@@ -161,6 +162,31 @@ def _terminate(_signum: int, _frame: FrameType | None) -> None:
     raise Terminated
 
 
+def _unraisable(hook: Any) -> None:
+    """``sys.unraisablehook``: a signal's exception that Python had to swallow is sent again.
+
+    A signal's handler runs wherever the interpreter is, also inside a finalizer (a
+    generator closed by the garbage collector, a weakref callback), where an exception
+    cannot propagate: Python prints "Exception ignored" and goes on, and the command
+    would run to its end. The signal is sent again from another thread, so that it
+    arrives once this hook and the finalizer are done (sent from here it would be
+    handled here, and swallowed again).
+    """
+    again = {Terminated: signal.SIGTERM, KeyboardInterrupt: signal.SIGINT}
+    for kind, signum in again.items():
+        if isinstance(hook.exc_value, kind):
+            _thread.start_new_thread(os.kill, (os.getpid(), signum))  # nothing to wait for
+            return
+    sys.__unraisablehook__(hook)
+
+
+def install_signal_handlers() -> None:
+    """SIGTERM as :class:`Terminated` (Ctrl-C is KeyboardInterrupt already), and neither
+    lost inside a finalizer (:func:`_unraisable`)."""
+    signal.signal(signal.SIGTERM, _terminate)
+    sys.unraisablehook = _unraisable
+
+
 def _one_line_warning(
     message: Warning | str,
     category: type[Warning],
@@ -175,7 +201,7 @@ def _one_line_warning(
 
 def main() -> None:
     """Console entry point: signals become exceptions, warnings one line each."""
-    signal.signal(signal.SIGTERM, _terminate)
+    install_signal_handlers()
     warnings.showwarning = _one_line_warning
     if isinstance(sys.stdout, io.TextIOWrapper):  # a file name's bytes printed as they are
         sys.stdout.reconfigure(errors="surrogateescape")

@@ -175,3 +175,36 @@ def test_a_terminated_simulate_leaves_no_directory(tmp_path: Path) -> None:
         assert sim.stderr is not None
         assert sim.stderr.read() == b"odocov: terminated (SIGTERM)\n"
     assert list(tmp_path.iterdir()) == []  # neither OUT nor the directory being built
+
+
+_IN_A_FINALIZER = """
+import os, signal, time
+from odocov.cli import main
+main.install_signal_handlers()
+def closed_by_the_collector():
+    try:
+        yield 1
+    finally:  # SIGTERM arrives while the garbage collector closes the generator
+        os.kill(os.getpid(), signal.SIGTERM)
+        [0 for _ in range(3)]
+g = closed_by_the_collector()
+next(g)
+try:
+    del g
+    for _ in range(2000):
+        time.sleep(0.001)
+    print("not terminated")
+except main.Terminated:
+    print("terminated")
+"""
+
+
+def test_a_sigterm_swallowed_in_a_finalizer_is_delivered_again() -> None:
+    """Python cannot raise a signal's exception out of a finalizer ("Exception ignored");
+    odocov sends the signal again, so the command still stops (a CI job cancelled while
+    a generator was being collected ran to its end before)."""
+    done = subprocess.run(
+        [sys.executable, "-c", _IN_A_FINALIZER], capture_output=True, text=True, timeout=60
+    )
+    assert done.stdout == "terminated\n"
+    assert done.stderr == ""
