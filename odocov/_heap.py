@@ -3,9 +3,9 @@
 Each worker thread allocates from a heap of its own (a glibc arena), and a block of the
 sigma points' reckonings makes temporaries of half a megabyte each. With glibc's
 default slack at the top of a heap (128 kB), every such heap grows and is trimmed
-again block after block, and the page faults of the growing are paid while the thread
-holds the GIL: on a 10 M-message bag the threads' replay took 4.24-4.98 s so, 3.0 s
-with 64 MB of slack (``MALLOC_TOP_PAD_``; alternating runs), and its peak RSS did not
+again block after block, paying its page faults each time (and, it seems, holding the
+other threads up meanwhile): on a 10 M-message bag the threads' replay took 4.24-4.98 s
+so, 3.0 s with 64 MB of slack (``MALLOC_TOP_PAD_``; alternating runs), and its peak RSS did not
 grow (122 MB against 129 MB). :func:`pad_heaps` sets the same for the process, once,
 when a long run starts threads.
 """
