@@ -564,35 +564,21 @@ def _large_plain(layout: _Layout, header: _Header, size: int) -> bool:
     return size > WHOLE_FILE_MAX_BYTES and header.ascii and len(layout.used) == len(layout.header)
 
 
-def _line_offset(stream: BinaryIO, start: int, lines: int) -> int:
-    """The byte ``lines`` whole lines after byte ``start`` of the file."""
-    stream.seek(start)
-    offset = start
-    for block in _blocks(stream):
-        count = block.count(b"\n")
-        if count >= lines:
-            if lines == 0:
-                return offset
-            ends = np.flatnonzero(np.frombuffer(block, dtype=np.uint8) == ord("\n"))
-            return offset + int(ends[lines - 1]) + 1
-        lines -= count
-        offset += len(block)
-    return offset
-
-
-def _segments(stream: BinaryIO, offset: int) -> Iterator[bytes]:
+def _segments(stream: BinaryIO, offset: int) -> Iterator[tuple[int, bytes]]:
     """The file from byte ``offset`` on in pieces of whole lines, about
-    :data:`LARGE_SEGMENT_BYTES` each (the last one as the file ends)."""
+    :data:`LARGE_SEGMENT_BYTES` each (the last one as the file ends), with the byte each
+    begins at."""
     stream.seek(offset)
     rest = b""
     while data := stream.read(LARGE_SEGMENT_BYTES):
         data = rest + data if rest else data
         cut = data.rfind(b"\n") + 1
         if cut:
-            yield data[:cut]
+            yield offset, data[:cut]
+            offset += cut
         rest = data[cut:]
     if rest:
-        yield rest
+        yield offset, rest
 
 
 def _parse_segment(layout: _Layout, data: bytes) -> dict[str, npt.NDArray[Any]] | None:
@@ -602,8 +588,8 @@ def _parse_segment(layout: _Layout, data: bytes) -> dict[str, npt.NDArray[Any]] 
 
     import pandas as pd  # (0.2 s to import: only for files this long)
 
-    first = data.split(b"\n", 1)[0]
-    if first.count(b",") != len(layout.header) - 1:
+    first_end = data.find(b"\n")
+    if data.count(b",", 0, len(data) if first_end < 0 else first_end) != len(layout.header) - 1:
         # pandas would drop the extra fields of a first row without an error (it takes
         # them for an index); a later row with another count is an error, one with fewer
         # leaves an empty cell, which the value checks refuse.
@@ -630,15 +616,15 @@ def _parse_segment(layout: _Layout, data: bytes) -> dict[str, npt.NDArray[Any]] 
 
 def _parse_large(
     layout: _Layout, stream: BinaryIO, offset: int, first_line: int
-) -> Iterator[_Block | None]:
+) -> Iterator[_Block | int]:
     """The rows from byte ``offset`` (line ``first_line``) on, parsed by pandas in
     segments of whole lines on worker threads, in order.
 
     Every wanted column must be every column of the file (then a row with another number
-    of fields is an error of the parser or an empty cell). Yields None, and stops, at the
-    first segment pandas refuses or whose values the format does not allow (a comment, a
-    blank line, a bad cell, a count written as a decimal beyond 2^53): the rest of the
-    file from that segment's first line is then the block reader's. The counts are typed
+    of fields is an error of the parser or an empty cell). Yields the byte it begins at,
+    and stops, at the first segment pandas refuses or whose values the format does not
+    allow (a comment, a blank line, a bad cell, a count written as a decimal beyond
+    2^53): the rest of the file from there is then the block reader's. The counts are typed
     by pandas (int64 when every cell is whole digits) and checked as numpy's are. Two
     segments are parsed at once where two processors are there (pandas' tokenizer lets go
     of the GIL), a few ahead of the one handed on, so memory stays bounded.
@@ -648,18 +634,20 @@ def _parse_large(
     workers = min(2, spare_cores())
     pad_heaps()
     ahead = ThreadPoolExecutor(workers, thread_name_prefix="odocov-csv")
-    waiting: deque[Future[dict[str, npt.NDArray[Any]] | None]] = deque()
+    waiting: deque[tuple[int, Future[dict[str, npt.NDArray[Any]] | None]]] = deque()
     segments = _segments(stream, offset)
     line = first_line
     try:
         while True:
-            while len(waiting) < 2 * workers and (data := next(segments, None)) is not None:
-                waiting.append(ahead.submit(_parse_segment, layout, data))
+            while len(waiting) < 2 * workers and (segment := next(segments, None)) is not None:
+                start, data = segment
+                waiting.append((start, ahead.submit(_parse_segment, layout, data)))
             if not waiting:
                 return
-            values = waiting.popleft().result()
+            start, parsing = waiting.popleft()
+            values = parsing.result()
             if values is None:
-                yield None
+                yield start
                 return
             rows = _rows(values)
             yield _Block(values, rows, line, None)
@@ -697,13 +685,13 @@ def _table_blocks(path: Path, table: Sequence[_Column]) -> Iterator[tuple[_Layou
             yield layout, whole
         elif _large_plain(layout, header, size):
             resume = None
-            for chunk in _parse_large(layout, stream, header.offset, line):
-                if chunk is None:  # the block reader goes on from this chunk's first line
-                    resume = _line_offset(stream, header.offset, line - header.first_line)
+            for segment in _parse_large(layout, stream, header.offset, line):
+                if isinstance(segment, int):  # the block reader goes on from this byte
+                    resume = segment
                     break
-                rows += chunk.rows
-                line += chunk.rows
-                yield layout, chunk
+                rows += segment.rows
+                line += segment.rows
+                yield layout, segment
         if resume is not None:  # block by block: comments, blank lines, or a bad cell to find
             stream.seek(resume)
             for block in _blocks(stream):

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -852,14 +853,18 @@ def test_a_refused_segment_hands_the_rest_to_the_blocks(
     expected = read_by(root, "lines", monkeypatch)
     monkeypatch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
     monkeypatch.setattr(csvdir, "LARGE_SEGMENT_BYTES", 40)  # 3 to 5 rows
-    resumed: list[int] = []
-    line_offset = csvdir._line_offset
+    text = (root / "encoders.csv").read_bytes()
+    resumed: list[int] = []  # rows after the header where the block reader starts
+    blocks = csvdir._blocks
 
-    def recorded(stream: Any, start: int, lines: int) -> int:
-        resumed.append(lines)
-        return line_offset(stream, start, lines)
+    def recorded(stream: Any) -> Iterator[bytes]:
+        start = stream.tell()
+        if start > 0:  # not the header's reading, from the first byte
+            assert text[start - 1 : start] == b"\n"  # at a line's beginning
+            resumed.append(text[:start].count(b"\n") - 1)
+        return blocks(stream)
 
-    monkeypatch.setattr(csvdir, "_line_offset", recorded)
+    monkeypatch.setattr(csvdir, "_blocks", recorded)
     assert_same_log(read_csv_log(root), expected)
     if refused:  # 5.0 is row 20 from 0: the blocks go on from its segment's first row
         assert len(resumed) == 1 and 15 <= resumed[0] <= 20
@@ -926,13 +931,16 @@ def test_pandas_never_sees_a_segment_whose_first_row_is_wider(
 
 def test_segments_are_whole_lines_and_the_whole_file(tmp_path: Path) -> None:
     """Cut anywhere, the segments end at line ends (the last as the file ends) and join
-    to the file again; a line longer than a segment is not cut."""
+    to the file again; a line longer than a segment is not cut; each says where it
+    begins."""
     text = b"a,b\n" + b"".join(b"%d,%d\n" % (k, k * k) for k in range(300)) + b"9" * 50
     (tmp_path / "f").write_bytes(text)
     for size in (1, 7, 64, 1000, 1 << 16):
         with pytest.MonkeyPatch.context() as patch, open(tmp_path / "f", "rb") as stream:
             patch.setattr(csvdir, "LARGE_SEGMENT_BYTES", size)
-            parts = list(csvdir._segments(stream, 4))
+            segments = list(csvdir._segments(stream, 4))
+        parts = [data for _, data in segments]
+        assert all(text[start : start + len(data)] == data for start, data in segments)
         assert b"".join(parts) == text[4:]
         assert all(p.endswith(b"\n") for p in parts[:-1]) and parts[-1] == b"9" * 50
 
