@@ -239,7 +239,7 @@ class BlockPropagation:
         return _with_moments(result, self._sigma.finish(keep))
 
     def close(self) -> None:
-        """Stop the sigma points' worker thread of a run given up; harmless after finish."""
+        """Stop the sigma points' worker threads of a run given up; harmless after finish."""
         if self._sigma is not None:
             self._sigma.close()
 
