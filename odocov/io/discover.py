@@ -22,6 +22,8 @@ searched for logs) into logs.
 from __future__ import annotations
 
 import enum
+import errno
+import os
 import re
 import stat
 from collections.abc import Iterator, Sequence
@@ -67,29 +69,40 @@ _NOT_A_LOG_DIRECTORY = (
 )
 
 
+#: The errors of ``stat`` that mean a path is not there (those ``Path.exists`` ignores).
+_MISSING = frozenset((errno.ENOENT, errno.ENOTDIR, errno.EBADF, errno.ELOOP))
+
+
+def _mode(path: Path) -> int | None:
+    """``st_mode`` of ``path`` (links followed), None where it does not exist.
+
+    One ``stat`` (which never blocks, not even on a FIFO) instead of one for each question
+    asked of the path; other errors (no permission) are raised, as ``Path.exists`` raises them.
+    """
+    try:
+        return os.stat(path).st_mode
+    except OSError as err:
+        if err.errno in _MISSING:
+            return None
+        raise
+
+
 def is_csv_log(path: Path) -> bool:
     """True when ``path`` is a directory holding ``encoders.csv`` (a CSV log directory)."""
-    return path.is_dir() and (path / "encoders.csv").exists()
+    mode = _mode(path)
+    return mode is not None and stat.S_ISDIR(mode) and _mode(path / "encoders.csv") is not None
 
 
-def _special(path: Path) -> str | None:
-    """What ``path`` is when it exists but is neither a regular file nor a directory."""
-    try:
-        mode = path.stat().st_mode  # stat never blocks, not even on a FIFO
-    except OSError:
-        return None
-    return None if stat.S_ISDIR(mode) else file_kind(mode)
-
-
-def _read_by_reader(path: Path, kind: LogKind) -> list[Path]:
-    """The files a reader of this log opens (those that exist)."""
+def _read_by_reader(path: Path, kind: LogKind) -> list[tuple[Path, int]]:
+    """The files a reader of this log opens (those that exist), with their ``st_mode``."""
     if kind is LogKind.CSV:
         members = [path / "encoders.csv", path / "fixes.csv"]
     elif path.is_dir():
         members = [path / "metadata.yaml", *sorted(path.glob("*.db3")), *_all_mcaps(path)]
     else:
         members = [path]
-    return [m for m in members if m.exists()]
+    modes = [(m, _mode(m)) for m in members]
+    return [(m, mode) for m, mode in modes if mode is not None]
 
 
 def _all_mcaps(directory: Path) -> list[Path]:
@@ -118,11 +131,18 @@ def is_split_bag(mcap_files: Sequence[Path]) -> bool:
 
 def log_kind(path: Path) -> LogKind | None:
     """The kind of log ``path`` is, or None when it is not a log (or does not exist)."""
-    if path.is_file():
-        return _FILE_KINDS.get(path.suffix.lower())
-    if not path.is_dir():
+    return _kind(path, _mode(path))
+
+
+def _kind(path: Path, mode: int | None) -> LogKind | None:
+    """:func:`log_kind` of a path whose ``st_mode`` is known (None: it does not exist)."""
+    if mode is None:
         return None
-    if is_csv_log(path):
+    if stat.S_ISREG(mode):
+        return _FILE_KINDS.get(path.suffix.lower())
+    if not stat.S_ISDIR(mode):
+        return None
+    if _mode(path / "encoders.csv") is not None:
         return LogKind.CSV
     if (
         (path / "metadata.yaml").is_file()
@@ -142,24 +162,25 @@ def detect_kind(path: str | Path) -> LogKind:
             its reader would open, is a FIFO, a device or a socket.
     """
     p = Path(path)
-    if not p.exists():
+    mode = _mode(p)
+    if mode is None:
         raise LogFormatError(f"{p}: no such file or directory")
-    special = _special(p)
+    special = None if stat.S_ISDIR(mode) else file_kind(mode)
     if special is not None:
         raise LogFormatError(
             f"{p}: is {special}, not a log (logs are regular files or directories)"
         )
-    kind = log_kind(p)
+    kind = _kind(p, mode)
     if kind is not None:
-        for member in _read_by_reader(p, kind):
-            special = _special(member)
+        for member, member_mode in _read_by_reader(p, kind):
+            special = None if stat.S_ISDIR(member_mode) else file_kind(member_mode)
             if special is not None:
                 raise LogFormatError(
                     f"{member}: is {special}, not a regular file; refusing to read it (it could"
                     " block or never end)"
                 )
         return kind
-    if p.is_dir():
+    if stat.S_ISDIR(mode):
         mcaps = _mcap_files(p)
         if len(mcaps) == 1:
             raise LogFormatError(
@@ -180,30 +201,35 @@ def detect_kind(path: str | Path) -> LogKind:
     )
 
 
-def _search(directory: Path, seen: set[Path]) -> Iterator[Path]:
-    """The logs below a directory that is not one, depth first in sorted order.
+def _search(directory: Path, real_directory: Path, seen: set[Path]) -> Iterator[tuple[Path, Path]]:
+    """The logs below a directory that is not one, depth first in sorted order, each with
+    its real path (``real_directory``: the directory's).
 
     Hidden entries are skipped, a log found is not descended into, and a directory
-    met twice (a symlink loop, or two links to one folder) is searched once.
+    met twice (a symlink loop, or two links to one folder) is searched once. Only a
+    symbolic link is resolved: any other entry's real path is its name in the real
+    directory (a thousand logs in a folder cost no thousand path resolutions).
     """
     try:
-        children = sorted(directory.iterdir())
+        with os.scandir(directory) as scan:
+            entries = sorted(scan, key=lambda e: e.name)
     except OSError:
         return
-    for child in children:
-        if child.name.startswith("."):
+    for entry in entries:
+        if entry.name.startswith("."):
             continue
-        if child.is_dir():
-            real = child.resolve()
+        child = directory / entry.name
+        real = child.resolve() if entry.is_symlink() else real_directory / entry.name
+        if entry.is_dir():
             if real in seen:
                 continue
             seen.add(real)
-            if log_kind(child) is not None:
-                yield child
+            if _kind(child, stat.S_IFDIR) is not None:
+                yield child, real
             else:
-                yield from _search(child, seen)
+                yield from _search(child, real, seen)
         elif log_kind(child) is not None:
-            yield child
+            yield child, real
 
 
 def find_logs(paths: Sequence[Path]) -> list[Path | MissingLog]:
@@ -221,8 +247,7 @@ def find_logs(paths: Sequence[Path]) -> list[Path | MissingLog]:
     found: list[Path | MissingLog] = []
     taken: set[Path] = set()
 
-    def add(path: Path) -> None:
-        real = path.resolve()
+    def add(path: Path, real: Path) -> None:
         if real not in taken:
             taken.add(real)
             found.append(path)
@@ -231,7 +256,8 @@ def find_logs(paths: Sequence[Path]) -> list[Path | MissingLog]:
         if not path.exists():
             found.append(MissingLog(path, f"{path}: no such file or directory"))
         elif path.is_dir() and log_kind(path) is None:
-            inside = list(_search(path, {path.resolve()}))
+            top = path.resolve()
+            inside = list(_search(path, top, {top}))
             if not inside:
                 found.append(
                     MissingLog(
@@ -240,8 +266,8 @@ def find_logs(paths: Sequence[Path]) -> list[Path | MissingLog]:
                         " with encoders.csv, ROS 2 bags, .mcap and .bag files)",
                     )
                 )
-            for log in inside:
-                add(log)
+            for log, real in inside:
+                add(log, real)
         else:
-            add(path)
+            add(path, path.resolve())
     return found

@@ -196,6 +196,20 @@ def test_links_and_loops(tmp_path: Path) -> None:
     assert find_logs([run, tmp_path / "alias.bag", root]) == [run]  # one file, three names
 
 
+def test_a_searched_folder_reached_through_a_link_holds_the_same_logs(tmp_path: Path) -> None:
+    # Only links are resolved in a search; every other entry's real path is its name in
+    # the real folder: the same logs through two names of a folder are found once.
+    outside = touch(tmp_path / "elsewhere" / "run.bag")
+    root = tmp_path / "logs"
+    own = touch(root / "own.bag")
+    (root / "link.bag").symlink_to(outside)
+    via = tmp_path / "via"
+    via.symlink_to(root, target_is_directory=True)
+    assert find_logs([outside, via]) == [outside, via / "own.bag"]
+    assert find_logs([via, root]) == [via / "link.bag", via / "own.bag"]
+    assert find_logs([root, own]) == [root / "link.bag", own]
+
+
 def test_order_is_the_order_given(tmp_path: Path) -> None:
     logs = [touch(tmp_path / f"{name}.mcap") for name in ("c", "a", "b")]
     assert find_logs(logs) == logs
