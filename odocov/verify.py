@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import hashlib
 import math
 from collections.abc import Sequence
@@ -278,7 +279,7 @@ class FixSeries:
 
     def at(self, i: int, confidence: float) -> FixCheck:
         """The test at the i-th compared fix (negative indices count from the end)."""
-        tested = bool(self.pose_tested[i])
+        tested = bool(self.known[i].all())
         d2_pose = float(self.d2_pose[i]) if tested else None
         return FixCheck(
             t_s=float(self.t_s[i]),
@@ -335,9 +336,9 @@ class RunCheck:
     sampled: SampledFixes | None = None
     fingerprint: str = ""
 
-    @property
+    @functools.cached_property
     def endpoint(self) -> FixCheck:
-        """The paper's test: the last fix."""
+        """The paper's test: the last fix (built once: reports ask for it many times)."""
         return self.fixes.at(-1, self.confidence)
 
     @property
