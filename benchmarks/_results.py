@@ -17,6 +17,21 @@ from pathlib import Path
 from typing import Any
 
 
+def compile_bytecode() -> None:
+    """Compile odocov's modules to bytecode, as ``pip install`` leaves them.
+
+    A timed process that finds a module's bytecode missing or older than its source
+    compiles it first, and with PYTHONDONTWRITEBYTECODE set (as on the machine these
+    figures come from) it does so in every process: 10-20 ms a changed module, part of
+    no user's start-up. Benchmarks that time whole processes call this first.
+    """
+    import compileall
+
+    import odocov
+
+    compileall.compile_dir(Path(odocov.__file__).parent, quiet=1)
+
+
 def add_output_options(parser: argparse.ArgumentParser, default: Path) -> None:
     """Add ``--write`` (to ``default``) and ``--json PATH`` to a benchmark's parser."""
     parser.add_argument("--write", action="store_true", help=f"write the figures to {default}")

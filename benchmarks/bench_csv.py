@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _results import add_output_options, output_path, write_results
+from _results import add_output_options, compile_bytecode, output_path, write_results
 
 REPO = Path(__file__).resolve().parents[1]
 SHORT_LOG = REPO / "sample_logs" / "curve_90"
@@ -228,6 +228,7 @@ def main() -> None:
     add_output_options(parser, RESULTS)
     parser.add_argument("--worker", nargs=2, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    compile_bytecode()  # timed processes start as after pip install
     if args.worker:
         worker(args.worker[0], Path(args.worker[1]))
         return

@@ -49,7 +49,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _results import write_results
+from _results import compile_bytecode, write_results
 
 from odocov.params import load_params
 
@@ -371,6 +371,7 @@ def main() -> None:
     )
     parser.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    compile_bytecode()  # timed processes start as after pip install
     if args.worker:
         which, path, params_path, out = args.worker
         worker(which, Path(path), Path(params_path), Path(out))

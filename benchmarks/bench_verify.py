@@ -33,7 +33,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from _results import add_output_options, output_path, write_results
+from _results import add_output_options, compile_bytecode, output_path, write_results
 
 ROBOT = Path(__file__).resolve().parents[1] / "sample_logs" / "robot.toml"
 ODOCOV = [sys.executable, "-m", "odocov"]
@@ -136,6 +136,7 @@ def main() -> None:
     parser.add_argument("--batches", action="store_true", help="also sweep the batch size")
     add_output_options(parser, RESULTS)
     args = parser.parse_args()
+    compile_bytecode()  # timed processes start as after pip install
 
     results: dict[str, Any] = {
         "logs": args.logs,
