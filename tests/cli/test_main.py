@@ -7,6 +7,7 @@ module the process imported.
 from __future__ import annotations
 
 import importlib
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -59,6 +60,30 @@ def test_help_imports_no_command_and_nothing_heavy() -> None:
 
 def test_importing_the_cli_pulls_nothing_heavy() -> None:
     assert not top_level(imported("-c", "import odocov.cli.main")) & HEAVY
+
+
+#: A process's threads after numpy's import by way of the CLI package, and the BLAS
+#: thread count it asked for (Linux: /proc lists a process's threads).
+_THREADS = (
+    "import os, odocov.cli, numpy;"
+    " print(len(os.listdir('/proc/self/task')), os.environ['OPENBLAS_NUM_THREADS'])"
+)
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux's /proc")
+def test_the_cli_asks_blas_for_one_thread_unless_told_otherwise() -> None:
+    # OpenBLAS starts a pool of spinning threads at numpy's import (about 0.1 s of a
+    # second core); the CLI's matrices never need it.
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    one = subprocess.run(
+        [sys.executable, "-c", _THREADS], capture_output=True, text=True, env=env, check=True
+    )
+    assert one.stdout.split() == ["1", "1"]  # the main thread alone
+    pooled = subprocess.run(
+        [sys.executable, "-c", _THREADS], capture_output=True, text=True, check=True,
+        env={**env, "OPENBLAS_NUM_THREADS": "2"},
+    )  # fmt: skip
+    assert pooled.stdout.split() == ["2", "2"]  # the user's setting is kept
 
 
 def test_the_package_names_load_when_first_used() -> None:
