@@ -87,12 +87,6 @@ def _mode(path: Path) -> int | None:
         raise
 
 
-def is_csv_log(path: Path) -> bool:
-    """True when ``path`` is a directory holding ``encoders.csv`` (a CSV log directory)."""
-    mode = _mode(path)
-    return mode is not None and stat.S_ISDIR(mode) and _mode(path / "encoders.csv") is not None
-
-
 def _read_by_reader(path: Path, kind: LogKind) -> list[tuple[Path, int]]:
     """The files a reader of this log opens (those that exist), with their ``st_mode``."""
     if kind is LogKind.CSV:
@@ -219,8 +213,8 @@ def _search(directory: Path, real_directory: Path, seen: set[Path]) -> Iterator[
         if entry.name.startswith("."):
             continue
         child = directory / entry.name
-        real = child.resolve() if entry.is_symlink() else real_directory / entry.name
-        if entry.is_dir():
+        if _is_dir(entry):
+            real = _real(child, entry, real_directory)
             if real in seen:
                 continue
             seen.add(real)
@@ -229,7 +223,23 @@ def _search(directory: Path, real_directory: Path, seen: set[Path]) -> Iterator[
             else:
                 yield from _search(child, real, seen)
         elif log_kind(child) is not None:
-            yield child, real
+            yield child, _real(child, entry, real_directory)
+
+
+def _is_dir(entry: os.DirEntry[str]) -> bool:
+    """Whether an entry is a folder or a link to one (False for a link to nothing or to
+    itself, as ``Path.is_dir`` says)."""
+    try:
+        return entry.is_dir()
+    except OSError as err:
+        if err.errno in _MISSING:
+            return False
+        raise
+
+
+def _real(child: Path, entry: os.DirEntry[str], real_directory: Path) -> Path:
+    """The real path of a folder or log met in a search (a link to itself is neither)."""
+    return child.resolve() if entry.is_symlink() else real_directory / entry.name
 
 
 def find_logs(paths: Sequence[Path]) -> list[Path | MissingLog]:

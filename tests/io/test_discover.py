@@ -192,6 +192,8 @@ def test_links_and_loops(tmp_path: Path) -> None:
     (root / "a" / "loop").symlink_to(root, target_is_directory=True)
     (root / "b").symlink_to(root / "a", target_is_directory=True)  # the same folder again
     (tmp_path / "alias.bag").symlink_to(run)
+    (root / "self").symlink_to(root / "self")  # a link to itself: neither a log nor a folder
+    (root / "gone.bag").symlink_to(tmp_path / "nothing.bag")  # a link to nothing
     assert find_logs([root]) == [run]
     assert find_logs([run, tmp_path / "alias.bag", root]) == [run]  # one file, three names
 
