@@ -123,7 +123,7 @@ class _Kind(enum.Enum):
 _DTYPES = {_Kind.NUMBER: np.float64, _Kind.OPTIONAL: np.float64, _Kind.COUNT: np.int64}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # the tables are constants: identity is enough, and cheap to hash
 class _Column:
     name: str
     kind: _Kind
@@ -279,9 +279,10 @@ def _layout(path: Path, content: bytes, table: Sequence[_Column], expected: str)
     text = content.decode("utf-8", errors="replace").removeprefix("\ufeff")
     names = tuple(name.strip(" \t\r").strip('"') for name in text.split(","))
     shown = ",".join(names)
-    for name in names:
-        if name and names.count(name) > 1:
-            raise LogFormatError(f"{path}: column {name!r} appears twice (header is {shown})")
+    if len(set(names)) < len(names):  # a name twice (or two empty names): which?
+        for name in names:
+            if name and names.count(name) > 1:
+                raise LogFormatError(f"{path}: column {name!r} appears twice (header is {shown})")
     missing = [c.name for c in table if c.required and c.name not in names]
     if missing:
         raise LogFormatError(
