@@ -373,8 +373,12 @@ class _Stacked:
             grad += -0.5 * np.einsum("jgnn->j", x) + 0.5 * np.einsum("gn,jgnm,gm->j", a, s, a)
             t1 += np.einsum("jgab,kgba->jk", x, x)
             if q:
-                wj += np.einsum("gna,jgnm,gmb->jab", u, s, u)
-                b += np.einsum("gna,jgnm,kgml,glb->jkab", u, s, x, u)
+                # In two stages, not as one einsum of four operands, which numpy sums over
+                # every index at once (n^3 q^2 m^2 a group: minutes for 35 fixes a run).
+                ust = np.einsum("gna,jgnm->jgam", u, s)  # U^T S_j, (m, G, q, n)
+                xu = x @ u[None]  # V^-1 S_k U, (m, G, n, q)
+                wj += np.einsum("jgam,gmb->jab", ust, u)
+                b += np.einsum("jgam,kgmb->jkab", ust, xu)
         if q:
             grad += 0.5 * np.einsum("ab,jba->j", k_inv, wj)
             kw = k_inv[None] @ wj  # (m, q, q)
