@@ -11,6 +11,7 @@ the JSON files the scripts write with ``--write``:
     python benchmarks/bench_readers.py --messages 10000000 --no-baseline --write
     python benchmarks/bench_csv.py --write
     python benchmarks/bench_propagation.py --write
+    python benchmarks/bench_calibrate.py --write
     python benchmarks/table.py            # prints the table
     python benchmarks/table.py --write    # and puts it into README.md between its markers
 
@@ -250,6 +251,19 @@ def _propagation_rows(doc: Any) -> list[Row]:
     return rows
 
 
+def _calibrate_rows(doc: Any) -> list[Row]:
+    rows: list[Row] = []
+    for r in doc["series"]:
+        label = (
+            f"`calibrate` of {doc['runs']} simulated runs, a fix every {r['fix_every_s']:g} s"
+            f" ({r['fixes']} fixes; whole process)"
+        )
+        text = f"{_s(r['median_s'])} ({_range(r['min_s'], r['max_s'])})"
+        load = _load_range(r["load_before"], r["load_after"])
+        rows.append((label, "", text, load, "bench_calibrate.py", r["runs"]))
+    return rows
+
+
 def table() -> str:
     """The table, in Markdown."""
     sections: list[tuple[str, Callable[[Any], list[Row]]]] = [
@@ -259,6 +273,7 @@ def table() -> str:
         ("readers_10000000.json", lambda doc: _reader_rows(doc, big=True)),
         ("csv.json", _csv_rows),
         ("propagation.json", _propagation_rows),
+        ("calibrate.json", _calibrate_rows),
     ]
     rows: list[Row] = []
     for name, rows_of in sections:  # a results file not written yet adds no rows
