@@ -2,9 +2,10 @@
 
 Ten simulated runs of one path (straight, 90 deg arc, straight, -90 deg arc, straight:
 about 35 s at 10 Hz) with a reference fix every 2, 1 and 0.5 s, calibrated with
-``--fit all`` against ``sample_logs/robot.toml``, each in a fresh process (median of
-``--repeats``, with the range and the 1-minute load). The cost grows with the fixes of a
-run: every run's innovations are one correlated block of the stacked likelihood.
+``--fit all`` against ``sample_logs/robot.toml``, each in a fresh process (after one
+untimed run: the median of ``--repeats``, with the range and the 1-minute load). The cost
+grows with the fixes of a run: every run's innovations are one correlated block of the
+stacked likelihood.
 
 Run:  python benchmarks/bench_calibrate.py [--repeats 5] [--write | --json PATH]
 """
@@ -12,16 +13,19 @@ Run:  python benchmarks/bench_calibrate.py [--repeats 5] [--write | --json PATH]
 from __future__ import annotations
 
 import argparse
-import os
-import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
-from _results import add_output_options, compile_bytecode, output_path, write_results
+from _results import (
+    add_output_options,
+    compile_bytecode,
+    output_path,
+    timed_runs,
+    write_results,
+)
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "calibrate.json"
@@ -41,27 +45,19 @@ def _fixes(folder: Path) -> int:
 
 
 def _calibrate(logs: Path, out: Path, repeats: int) -> dict[str, Any]:
-    walls = []
-    load_before = os.getloadavg()[0]
-    for _ in range(repeats):
+    """``odocov calibrate`` of ``logs`` in fresh processes (:func:`timed_runs`)."""
+
+    def once() -> None:
         out.unlink(missing_ok=True)
-        start = time.perf_counter()
         done = subprocess.run(
             [*ODOCOV, "calibrate", str(logs), "--params", str(PRIOR), "--out", str(out)],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
         )
-        walls.append(time.perf_counter() - start)
         if done.returncode != 0:
             raise SystemExit(f"calibrate of {logs} failed: {done.stderr.decode()}")
-    return {
-        "median_s": statistics.median(walls),
-        "min_s": min(walls),
-        "max_s": max(walls),
-        "load_before": load_before,
-        "load_after": os.getloadavg()[0],
-        "runs": repeats,
-    }
+
+    return timed_runs(once, repeats)
 
 
 def main() -> None:
@@ -90,7 +86,7 @@ def main() -> None:
             print(
                 f"  a fix every {every:g} s ({fixes} fixes): {r['median_s']:.2f} s"
                 f" (min {r['min_s']:.2f}, max {r['max_s']:.2f}; load"
-                f" {r['load_before']:.2f} -> {r['load_after']:.2f})"
+                f" {r['load1_before']:.2f} -> {r['load1_after']:.2f})"
             )
     write_results(output_path(args, RESULTS), results, indent="  ")
 

@@ -259,7 +259,7 @@ def _calibrate_rows(doc: Any) -> list[Row]:
             f" ({r['fixes']} fixes; whole process)"
         )
         text = f"{_s(r['median_s'])} ({_range(r['min_s'], r['max_s'])})"
-        load = _load_range(r["load_before"], r["load_after"])
+        load = _load_range(r["load1_before"], r["load1_after"])
         rows.append((label, "", text, load, "bench_calibrate.py", r["runs"]))
     return rows
 
