@@ -87,6 +87,11 @@ def _mode(path: Path) -> int | None:
         raise
 
 
+def _special(mode: int) -> str | None:
+    """What a path of this ``st_mode`` is when neither a regular file nor a directory."""
+    return None if stat.S_ISDIR(mode) else file_kind(mode)
+
+
 def _read_by_reader(path: Path, kind: LogKind) -> list[tuple[Path, int]]:
     """The files a reader of this log opens (those that exist), with their ``st_mode``."""
     if kind is LogKind.CSV:
@@ -159,7 +164,7 @@ def detect_kind(path: str | Path) -> LogKind:
     mode = _mode(p)
     if mode is None:
         raise LogFormatError(f"{p}: no such file or directory")
-    special = None if stat.S_ISDIR(mode) else file_kind(mode)
+    special = _special(mode)
     if special is not None:
         raise LogFormatError(
             f"{p}: is {special}, not a log (logs are regular files or directories)"
@@ -167,7 +172,7 @@ def detect_kind(path: str | Path) -> LogKind:
     kind = _kind(p, mode)
     if kind is not None:
         for member, member_mode in _read_by_reader(p, kind):
-            special = None if stat.S_ISDIR(member_mode) else file_kind(member_mode)
+            special = _special(member_mode)
             if special is not None:
                 raise LogFormatError(
                     f"{member}: is {special}, not a regular file; refusing to read it (it could"
