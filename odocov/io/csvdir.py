@@ -966,15 +966,6 @@ def read_fixes(path: Path) -> tuple[Fixes, list[str]]:
 # --- the log directory ------------------------------------------------------------------------
 
 
-def is_csv_log(path: Path) -> bool:
-    """True when ``path`` is a directory holding an entry ``encoders.csv``.
-
-    Any entry counts (a FIFO or a directory of that name too), so that the reader can
-    say what is wrong with it instead of the directory passing for no log at all.
-    """
-    return path.is_dir() and os.path.lexists(path / "encoders.csv")
-
-
 def read_csv_log(path: str | Path, options: ReadOptions | None = None) -> Log:
     """Read a CSV log directory.
 
