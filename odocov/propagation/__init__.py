@@ -94,6 +94,9 @@ class Propagation:
             (exact and sigma methods).
         mean_shift: (K, 3) the sigma-point mean minus ``pose`` (sigma method only).
         first_order_cov: (K, 3, 3) the exact method's C_k (sigma method only).
+        loadings: (K, 3, 9) U_k with C_eps = U_k U_k^T, the sigma points' loadings of the
+            parameter error (:attr:`odocov.propagation.sigma.SigmaMoments.loadings`;
+            sigma method only).
     """
 
     method: Method
@@ -106,6 +109,7 @@ class Propagation:
     random_cov: FloatArray | None = None
     mean_shift: FloatArray | None = None
     first_order_cov: FloatArray | None = None
+    loadings: FloatArray | None = None
 
     @property
     def mean(self) -> FloatArray:
@@ -138,6 +142,7 @@ class Propagation:
             random_cov=pick(self.random_cov),
             mean_shift=pick(self.mean_shift),
             first_order_cov=pick(self.first_order_cov),
+            loadings=pick(self.loadings),
         )
 
 
@@ -316,7 +321,7 @@ def propagate(
     same = kept.index.shape == index.shape and bool(np.all(kept.index == index))
     result = kept if same else kept.take(np.searchsorted(kept.index, index))
     for arr in (result.index, result.pose, result.cov, result.sensitivity, result.random_cov,
-                result.mean_shift, result.first_order_cov):  # fmt: skip
+                result.mean_shift, result.first_order_cov, result.loadings):  # fmt: skip
         if arr is not None:
             arr.setflags(write=False)
     return result
@@ -361,7 +366,7 @@ def _with_moments(first_order: Propagation, sigma: SigmaMoments) -> Propagation:
     if first_order.random_cov is None:
         raise ValueError("sigma points start from the exact method")
     cov = sigma.cov + first_order.random_cov  # C_eps + P
-    for arr in (cov, sigma.shift):
+    for arr in (cov, sigma.shift, sigma.loadings):
         arr.setflags(write=False)
     return replace(
         first_order,
@@ -369,6 +374,7 @@ def _with_moments(first_order: Propagation, sigma: SigmaMoments) -> Propagation:
         cov=cov,
         mean_shift=sigma.shift,
         first_order_cov=first_order.cov,
+        loadings=sigma.loadings,
     )
 
 

@@ -24,6 +24,12 @@ second-order expansion d = g z + z^T H z / 2::
     parameter part  C_eps = sum_i g_i g_i^T + sum_i H_ii H_ii^T / 2 + sum_{i<j} H_ij H_ij^T
     C = C_eps + P_N                         (P_N, with C_0, from the exact method)
 
+Written as C_eps = U U^T with the loadings U = [g_1, g_2, g_3, H_11 / sqrt(2),
+H_22 / sqrt(2), H_33 / sqrt(2), H_12, H_13, H_23] (:attr:`SigmaMoments.loadings`; the
+quadratic part is uncorrelated with the linear one, odd moments of z vanishing), the
+parameter parts at two steps k, l of one run, or of two runs sharing the parameter
+error, covary by U_k U_l^T: what the same-robot test stacks (:mod:`odocov.joint`).
+
 Both are exact when the endpoint is quadratic in eps. The unscented transform alone
 gets the mean right but not the variance of a quadratic effect whose principal axes are
 not those of C_p (it never sees H_ij): on a closed square with spins, where the
@@ -119,10 +125,13 @@ class SigmaMoments:
     Attributes:
         shift: (K, 3) mean - nominal pose [m, m, rad].
         cov: (K, 3, 3) C_eps, the covariance due to the parameter errors.
+        loadings: (K, 3, 9) U_k with C_eps = U_k U_k^T: the columns g_i (i = 1..3),
+            H_ii / sqrt(2), then H_12, H_13, H_23.
     """
 
     shift: FloatArray
     cov: FloatArray
+    loadings: FloatArray
 
 
 def _moments(d: FloatArray) -> SigmaMoments:
@@ -138,7 +147,8 @@ def _moments(d: FloatArray) -> SigmaMoments:
         + 0.5 * np.einsum("mki,mkj->kij", diag, diag)
         + np.einsum("mki,mkj->kij", off, off)
     )
-    return SigmaMoments(shift, cov)
+    loadings = np.concatenate((grad, diag / math.sqrt(2.0), off)).transpose(1, 2, 0)
+    return SigmaMoments(shift, cov, loadings)
 
 
 def sigma_moments(
@@ -160,7 +170,7 @@ def sigma_moments(
         at: (K,) step indices in 0..N (any order, repeats allowed); default ``[N]``.
 
     Returns:
-        The mean shift and C_eps at ``at``, in the order given.
+        The mean shift, C_eps and its loadings at ``at``, in the order given.
     """
     nr = np.asarray(n_right, dtype=np.float64).reshape(-1)
     nl = np.asarray(n_left, dtype=np.float64).reshape(-1)
@@ -170,7 +180,7 @@ def sigma_moments(
     reckoning = SigmaReckoning(params, integration, pose0)
     reckoning.add(nr, nl, steps)
     result = reckoning.finish()
-    return SigmaMoments(result.shift[inverse], result.cov[inverse])
+    return SigmaMoments(result.shift[inverse], result.cov[inverse], result.loadings[inverse])
 
 
 class SigmaReckoning:

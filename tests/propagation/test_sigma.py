@@ -10,7 +10,7 @@ import pytest
 
 from odocov.params import ModelUncertainty, RobotParams
 from odocov.propagation import Integration, Method, make_propagator, propagate
-from odocov.propagation.kinematics import endpoints
+from odocov.propagation.kinematics import dead_reckon, endpoints
 from odocov.propagation.sigma import (
     SIGMA_STEP,
     Comparison,
@@ -116,6 +116,42 @@ def test_closed_square_against_monte_carlo() -> None:
     assert float(major @ moments.cov[0, :2, :2] @ major) == pytest.approx(
         float(major @ first @ major), rel=0.01
     )
+
+
+def test_loadings_carry_the_covariance_between_steps() -> None:
+    # C_eps = U U^T at every step, and the parameter parts at two steps covary by
+    # U_k U_l^T: on the closed square, where the second-order part is what is left across
+    # the minor axes, 2 x 10^4 parameter draws agree within their standard error, and
+    # first order (A_k C_p A_l^T) does not.
+    params = RobotParams(4000, 0.0898, 0.0898, 0.7543, 2e-4, 2e-4, 5e-4)
+    nr, nl = counts_for(params, SQUARE, 400)
+    n = nr.shape[0]
+    at = [3 * n // 4, n]
+    moments = sigma_moments(nr, nl, params, integration=Integration.ARC, at=at)
+    u = moments.loadings
+    assert u.shape == (2, 3, 9)
+    scale = np.abs(moments.cov).max()
+    np.testing.assert_allclose(u @ np.swapaxes(u, 1, 2), moments.cov, rtol=0, atol=1e-12 * scale)
+    prop = propagate(nr, nl, params, method=Method.SIGMA, at=at)
+    assert prop.loadings is not None and prop.sensitivity is not None
+    np.testing.assert_array_equal(prop.loadings, u)
+    assert propagate(nr, nl, params, method=Method.EXACT).loadings is None
+    rng = np.random.default_rng(4)
+    samples = 20_000
+    draws = rng.multivariate_normal(params.nominal, params.cov_params, size=samples)
+    d = dead_reckon(nr, nl, draws, 4000, at=at, relative_to=params.nominal)  # (M, 2, 3)
+    first = prop.first_order_cov
+    assert first is not None
+    minor = [np.linalg.eigh(first[k, :2, :2])[1][:, 0] for k in range(2)]
+    x, y = d[:, 0, :2] @ minor[0], d[:, 1, :2] @ minor[1]
+    product = (x - x.mean()) * (y - y.mean())
+    se = float(product.std()) / math.sqrt(samples)
+    sampled = float(product.mean())
+    predicted = float(minor[0] @ (u[0] @ u[1].T)[:2, :2] @ minor[1])
+    a = prop.sensitivity
+    linear = float(minor[0] @ (a[0] @ params.cov_params @ a[1].T)[:2, :2] @ minor[1])
+    assert predicted == pytest.approx(sampled, abs=4 * se)
+    assert abs(linear - sampled) > 10 * se
 
 
 def test_streaming_sigma_equals_batch() -> None:
