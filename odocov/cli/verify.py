@@ -162,6 +162,13 @@ def verify(
             "--same-robot needs the sensitivities A_k of the exact or sigma method; the"
             f" {method.value} method has none (use --method exact or sigma)"
         )
+    if same_robot and set(effects) != {EffectName.NORMAL}:
+        raise OdocovError(
+            "--same-robot stacks the runs of one vehicle, which share the parameter error"
+            " of [uncertainty] (the normal effect); a thermal or load effect changes from"
+            " run to run, which the stacked model does not hold (verify those runs without"
+            " --same-robot)"
+        )
     params = load_params(params_path)
     check_effects(params, effects, str(params_path))
     found = find_logs(logs)

@@ -21,7 +21,9 @@ from click.testing import CliRunner, Result
 
 from odocov.cli.main import cli
 from odocov.params import Effect, load_params, params_to_toml
-from tests.vehicles import ROBOT_TOML, SEED_VEHICLE
+from tests.vehicles import REPO, ROBOT_TOML, SEED_VEHICLE
+
+ROBOT_EFFECTS_TOML = REPO / "sample_logs" / "robot_effects.toml"
 
 #: The vehicle: 1 sigma off in each radius, 2 sigma in the wheelbase.
 TRUTH = SEED_VEHICLE.nominal + SEED_VEHICLE.sigma * np.array([1.0, -1.0, 2.0])
@@ -223,3 +225,7 @@ def test_verify_same_robot_says_so_in_every_output(data: dict[str, Path], tmp_pa
     paper = run("verify", data["held_out"], "--params", ROBOT_TOML, "--same-robot", "--method",
                 "paper")  # fmt: skip
     assert paper.exit_code == 2 and "--same-robot needs" in paper.stderr
+    thermal = run("verify", data["held_out"], "--params", ROBOT_EFFECTS_TOML, "--same-robot",
+                  "--effects", "normal,thermal", "--json", tmp_path / "t.json")  # fmt: skip
+    assert thermal.exit_code == 2 and "changes from run to run" in thermal.stderr
+    assert thermal.stderr.count("\n") == 1 and not (tmp_path / "t.json").exists()
