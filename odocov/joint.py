@@ -29,6 +29,16 @@ own block V_i is singular::
     log det Sigma = sum_i log det V_i + log det K
 
 with C_p = L L^T (L of full column rank: parameters with zero uncertainty drop out).
+
+The sigma method (:mod:`odocov.propagation.sigma`) carries the parameter error beyond
+first order, e_ik = g_ik z + z^T H_ik z / 2 + w_ik + r_ik with eps = S z (S S^T = C_p,
+symmetric) and g, H the sigma points' derivatives. Both parts are shared by the runs, and
+they are uncorrelated, so Cov(e_ik, e_jl) takes U_ik U_jl^T in place of A C_p A^T, with U
+the sigma points' loadings (:attr:`odocov.propagation.sigma.SigmaMoments.loadings`,
+C_eps = U U^T): Sigma = blockdiag(V_i) + U U^T, the same identity with nine columns
+(:func:`shared_part`), and one run's endpoint alone is tested as its own ellipse tests
+it. V_i holds only what is a run's own (the random part and C_fix), so it is positive
+semi-definite however many fixes a run has.
 """
 
 from __future__ import annotations
@@ -55,6 +65,7 @@ __all__ = [
     "group_sizes",
     "known_rows",
     "run_block",
+    "shared_part",
     "stacked_chi2",
     "stacked_test",
     "transition",
@@ -123,13 +134,15 @@ class RunBlock:
         residual: (n,) the stacked innovations (fix - odometry) of the chosen fixes and axes.
         sensitivity: (n, 3) the matching rows of A_k = d X_k / d [RR, RL, b].
         cov: (n, n) V_i, their covariance apart from the shared parameter error: the
-            random part across fixes, the fixes' own covariance (and, for sigma points,
-            the second-order part of the parameter covariance at each fix).
+            random part across fixes and the fixes' own covariance.
+        loadings: (n, 9) the matching rows of U_k, the sigma points' loadings of the
+            parameter error (in place of A_k L); None for the first-order methods.
     """
 
     residual: FloatArray
     sensitivity: FloatArray
     cov: FloatArray
+    loadings: FloatArray | None = None
 
     @property
     def size(self) -> int:
@@ -144,6 +157,7 @@ def run_block(
     random_cov: npt.ArrayLike,
     own_cov: npt.ArrayLike,
     known: npt.ArrayLike,
+    loadings: npt.ArrayLike | None = None,
 ) -> RunBlock:
     """One run's block from its K fixes: the known axes, in time order.
 
@@ -155,6 +169,7 @@ def run_block(
         own_cov: (K, 3, 3) added to each fix's own block only: its covariance C_fix (and
             whatever else belongs to that fix alone).
         known: (K, 3) True where the fix knows the axis.
+        loadings: (K, 3, 9) U_k at the fixes (sigma points), or None.
 
     Returns:
         The block with V_i = the cross covariance of P plus blockdiag(own_cov), restricted
@@ -168,7 +183,44 @@ def run_block(
         v[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] += 0.5 * (own[i] + own[i].T)
     rows = known_rows(known)
     a = np.asarray(sensitivity, dtype=np.float64).reshape(3 * k, 3)
-    return RunBlock(e.reshape(-1)[rows], a[rows], v[np.ix_(rows, rows)])
+    u = None
+    if loadings is not None:
+        u = np.asarray(loadings, dtype=np.float64).reshape(3 * k, -1)[rows]
+    return RunBlock(e.reshape(-1)[rows], a[rows], v[np.ix_(rows, rows)], u)
+
+
+def shared_part(
+    blocks: Sequence[RunBlock], cov_params: npt.ArrayLike
+) -> tuple[list[RunBlock], FloatArray]:
+    """The blocks with the whole of their shared part in ``sensitivity``, and its root.
+
+    First order: the blocks as they are and L (:func:`cov_root`), Sigma's shared part
+    A L L^T A^T. With sigma points: blocks whose sensitivity is U_i and the identity as
+    root, the shared part U U^T; a first-order block among them takes [A_i S, 0], the
+    first order in the same coordinates z (S the symmetric root of C_p, as the sigma
+    points use).
+
+    Args:
+        blocks: the runs' blocks.
+        cov_params: (3, 3) C_p of the shared parameter error [m^2].
+
+    Returns:
+        The blocks and the root that :func:`woodbury` takes.
+    """
+    width = max((b.loadings.shape[1] for b in blocks if b.loadings is not None), default=0)
+    if width == 0:
+        return list(blocks), cov_root(cov_params)
+    c = np.asarray(cov_params, dtype=np.float64).reshape(3, 3)
+    values, vectors = np.linalg.eigh(0.5 * (c + c.T))
+    s = (vectors * np.sqrt(np.maximum(values, 0.0))) @ vectors.T
+    out = []
+    for b in blocks:
+        u = b.loadings
+        if u is None:
+            u = np.zeros((b.size, width))
+            u[:, :3] = b.sensitivity @ s
+        out.append(RunBlock(b.residual, u, b.cov))
+    return out, np.eye(width)
 
 
 def cov_root(cov_params: npt.ArrayLike) -> FloatArray:
@@ -256,9 +308,10 @@ def woodbury(
     """The Woodbury pieces of Sigma = blockdiag(V_i) + A L L^T A^T, a batch of runs at a time.
 
     Args:
-        groups: per group of runs of one size n, (r (G, n), A (G, n, 3), V (G, n, n)):
-            residuals, sensitivities and symmetric covariances V_i.
-        root: (3, q) L (:func:`cov_root`).
+        groups: per group of runs of one size n, (r (G, n), A (G, n, p), V (G, n, n)):
+            residuals, sensitivities (p = 3, or the sigma points' loadings of
+            :func:`shared_part`) and symmetric covariances V_i.
+        root: (p, q) L (:func:`cov_root`, or the identity of :func:`shared_part`).
 
     Returns:
         The pieces, or None when some V_i is not positive definite (Cholesky fails).
@@ -341,7 +394,7 @@ def stacked_chi2(blocks: Sequence[RunBlock], cov_params: npt.ArrayLike) -> tuple
     kept = [b for b in blocks if b.size]
     if not kept:
         raise ValueError("the stacked test needs at least one innovation")
-    root = cov_root(cov_params)
+    kept, root = shared_part(kept, cov_params)
     w = woodbury(batches(kept), root)
     if w is None:
         return _dense_chi2(kept, root)

@@ -236,6 +236,8 @@ class FixSeries:
             methods; None for the paper's method), for the same-robot test.
         random_cov: (K, 3, 3) P_k, the part of the covariance not due to the parameters
             (exact and sigma methods; None for the paper's method).
+        loadings: (K, 3, 9) U_k, the sigma points' loadings of the parameter error
+            (C_eps = U_k U_k^T; sigma method, None for the others), for the same-robot test.
     """
 
     t_s: FloatArray
@@ -250,6 +252,7 @@ class FixSeries:
     known: BoolArray = field(default_factory=lambda: np.zeros((0, 3), dtype=bool))
     sensitivity: FloatArray | None = None
     random_cov: FloatArray | None = None
+    loadings: FloatArray | None = None
 
     def __post_init__(self) -> None:
         known = np.array(self.known, dtype=bool).reshape(-1, 3)
@@ -522,6 +525,7 @@ def check_run(
         known=known,
         sensitivity=result.at.sensitivity,
         random_cov=result.at.random_cov,
+        loadings=result.at.loadings,
     )
     sampled = None
     if method is Sampled.MONTECARLO:
@@ -1014,7 +1018,7 @@ def summarize(
     )
 
 
-def _run_block(run: RunCheck, cov_params: FloatArray, fixes: slice, axes: int) -> RunBlock:
+def _run_block(run: RunCheck, fixes: slice, axes: int) -> RunBlock:
     """The stacked block of a run: the chosen fixes, the known axes among the first ``axes``."""
     f = run.fixes
     if f.sensitivity is None or f.random_cov is None:
@@ -1022,12 +1026,14 @@ def _run_block(run: RunCheck, cov_params: FloatArray, fixes: slice, axes: int) -
             f"{run.source}: checked with the {run.method.value} method, which carries no"
             " sensitivities A_k; the same-robot test needs the exact or sigma method"
         )
-    a, p = f.sensitivity[fixes], f.random_cov[fixes]
-    # A fix's own block: C_odo + C_fix without the parameter part, which the stacked model
-    # carries for all runs at once (for sigma points, their second-order part stays here).
-    own = f.cov_odo[fixes] + f.cov_fix[fixes] - a @ cov_params @ np.swapaxes(a, 1, 2) - p
+    # A fix's own block is C_fix: the parameter part is carried for all runs at once (A_k,
+    # or the sigma points' loadings U_k), the random part across fixes.
+    loadings = None if f.loadings is None else f.loadings[fixes]
     known = f.known[fixes] & np.isfinite(f.innovation[fixes]) & (np.arange(3) < axes)
-    return run_block(f.odometry[fixes, :2], f.innovation[fixes], a, p, own, known)
+    return run_block(
+        f.odometry[fixes, :2], f.innovation[fixes], f.sensitivity[fixes], f.random_cov[fixes],
+        f.cov_fix[fixes], known, loadings,
+    )  # fmt: skip
 
 
 def same_robot_statistics(
@@ -1054,9 +1060,9 @@ def same_robot_statistics(
     c = np.asarray(cov_params, dtype=np.float64)
     end, every = slice(-1, None), slice(None)
     tests = [
-        stacked_test([_run_block(r, c, end, DOF_XY) for r in runs], c, alpha),
-        stacked_test([_run_block(r, c, end, DOF_POSE) for r in runs], c, alpha),
-        stacked_test([_run_block(r, c, every, DOF_POSE) for r in runs], c, alpha),
+        stacked_test([_run_block(r, end, DOF_XY) for r in runs], c, alpha),
+        stacked_test([_run_block(r, end, DOF_POSE) for r in runs], c, alpha),
+        stacked_test([_run_block(r, every, DOF_POSE) for r in runs], c, alpha),
     ]
     test = tests[0]
     if test.d2 > test.upper:

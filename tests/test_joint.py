@@ -9,6 +9,7 @@ out; tolerances from the number of runs.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -27,7 +28,7 @@ from odocov.joint import (
     transition,
 )
 from odocov.log import Fixes, Log
-from odocov.params import RobotParams
+from odocov.params import ModelUncertainty, RobotParams
 from odocov.propagation import Integration, Method, propagate
 from odocov.propagation.kinematics import dead_reckon
 from odocov.simulate import parse_path, simulate_run
@@ -165,6 +166,40 @@ def test_woodbury_equals_the_dense_stacked_matrix(rank: int) -> None:
     w = woodbury(batches(blocks), cov_root(cov))
     assert w is not None
     assert w.logdet == pytest.approx(_dense(blocks, cov)[1], rel=1e-10)
+
+
+def test_sigma_loadings_take_the_place_of_the_first_order_shared_part() -> None:
+    # Sigma = blockdiag(V_i) + U U^T with the sigma points' nine loadings U_i; a first-order
+    # block among them brings A_i S (S the symmetric root of C_p), zeros for the rest.
+    rng = np.random.default_rng(10)
+    g = rng.standard_normal((3, 3))
+    cov = g @ g.T
+    values, vectors = np.linalg.eigh(cov)
+    root = (vectors * np.sqrt(values)) @ vectors.T
+    blocks = [
+        RunBlock(rng.standard_normal(n), rng.standard_normal((n, 3)), _random_spd(rng, n),
+                 rng.standard_normal((n, 9)))
+        for n in (2, 3, 2, 6)
+    ]  # fmt: skip
+    first = RunBlock(rng.standard_normal(3), rng.standard_normal((3, 3)), _random_spd(rng, 3))
+    blocks.append(first)
+    u = np.concatenate(
+        [b.loadings for b in blocks[:-1]]
+        + [np.hstack((first.sensitivity @ root, np.zeros((3, 6))))]
+    )
+    n = u.shape[0]
+    sigma = u @ u.T
+    at = 0
+    for b in blocks:
+        sigma[at : at + b.size, at : at + b.size] += b.cov
+        at += b.size
+    e = np.concatenate([b.residual for b in blocks])
+    d2, dof = stacked_chi2(blocks, cov)
+    assert dof == n
+    assert d2 == pytest.approx(float(e @ np.linalg.solve(sigma, e)), rel=1e-10)
+    # the sensitivities of the loaded blocks play no part
+    moved = [RunBlock(b.residual, 5.0 * b.sensitivity, b.cov, b.loadings) for b in blocks[:-1]]
+    assert stacked_chi2([*moved, first], cov)[0] == pytest.approx(d2, rel=1e-12)
 
 
 def test_one_run_is_its_own_test() -> None:
@@ -305,6 +340,40 @@ def test_one_vehicle_runs_are_chi2_with_2r_dof_and_reject_at_alpha() -> None:
     assert dispersion > stats.chi2.ppf(0.9995, vehicles), dispersion / vehicles
 
 
+def test_one_vehicle_with_second_order_effects_shares_them_across_its_runs() -> None:
+    # Twenty runs a vehicle on a path whose two opposite arcs cancel much of the first-order
+    # effect (first order holds about 93 % of the sigma-point distribution): the stacked
+    # endpoint statistic is chi2(2 R) when the sigma points' second-order part is shared by
+    # the runs, as their parameter error is. Kept in each run's own block instead (as
+    # C_eps - A C_p A^T beside the shared first order) it is far too small (about 0.86 of
+    # the degrees of freedom on these runs), and rejects almost no vehicle.
+    params = SEED_VEHICLE
+    rng = np.random.default_rng(30)
+    vehicles, runs = 150, 20
+    path = "straight:3,arc:1:90,straight:2,arc:1:-90,straight:2"
+    shared, own_block, rejected = [], [], 0
+    for _ in range(vehicles):
+        checks = _one_vehicle(params, rng, runs, path)
+        test = same_robot_statistics(checks, params.cov_params).endpoints
+        shared.append(test.d2)
+        rejected += test.rejected
+        blocks = []
+        for run in checks:
+            f = run.fixes
+            assert f.sensitivity is not None and f.random_cov is not None
+            a, p = f.sensitivity[-1:], f.random_cov[-1:]
+            rest = f.cov_odo[-1:] + f.cov_fix[-1:] - a @ params.cov_params @ np.swapaxes(a, 1, 2)
+            blocks.append(run_block(f.odometry[-1:, :2], f.innovation[-1:], a, p, rest - p,
+                                    np.array([[True, True, False]])))  # fmt: skip
+        own_block.append(stacked_chi2(blocks, params.cov_params)[0])
+    dof = 2 * runs * vehicles
+    lo, hi = stats.chi2.ppf(0.0005, dof), stats.chi2.ppf(0.9995, dof)
+    assert lo <= float(np.sum(shared)) <= hi, float(np.sum(shared)) / dof
+    low, high = stats.binom.interval(0.999, vehicles, 0.05)
+    assert low <= rejected <= high, rejected
+    assert float(np.sum(own_block)) < lo, float(np.sum(own_block)) / dof
+
+
 def test_the_verdict_with_same_robot_is_the_stacked_test() -> None:
     params = SEED_VEHICLE
     rng = np.random.default_rng(23)
@@ -372,3 +441,73 @@ def test_sigma_method_stacks_too() -> None:
     assert result.same_robot is not None
     assert result.same_robot.endpoints.dof == 6
     assert math.isfinite(result.same_robot.endpoints.d2)
+
+
+@pytest.mark.parametrize("method", [Method.SIGMA, Method.EXACT])
+def test_one_run_alone_is_tested_as_its_own_ellipse_tests_it(method: Method) -> None:
+    # The stacked model of one run's endpoint is the run's own covariance C_odo + C_fix:
+    # for sigma points their C_eps = U U^T, not A C_p A^T with a remainder beside it.
+    params = SEED_VEHICLE
+    rng = np.random.default_rng(27)
+    log = simulate_run(parse_path("straight:2,arc:1:90,spin:-120,fb:2"), params, rng,
+                       rate_hz=10.0).log  # fmt: skip
+    run = check_run(log, params, method)
+    same = same_robot_statistics([run], params.cov_params)
+    assert same.endpoints.d2 == pytest.approx(run.endpoint.d2, rel=1e-9)
+    assert same.endpoints_pose.d2 == pytest.approx(run.endpoint.d2_pose, rel=1e-9)
+
+
+def test_sigma_run_blocks_stay_positive_however_many_fixes() -> None:
+    # A fix every 0.5 s with the seed's 0.5 mm fixes: the sigma points' C_eps differs from
+    # the analytic A C_p A^T by far more than C_fix (its first-order part comes from
+    # differences, which see the third-order terms), so a run block that kept
+    # C_eps - A C_p A^T at each fix was indefinite and the every-fix test infinite. The
+    # blocks hold only the random part and C_fix: positive definite, and the statistic
+    # finite and near the exact method's on the same runs.
+    from odocov.verify import _run_block
+
+    params = SEED_VEHICLE
+    rng = np.random.default_rng(28)
+    logs = _vehicle_logs(params, rng, 4, "straight:3,arc:1:90,straight:2,arc:1:-90,straight:2",
+                         fix_interval_s=0.5)  # fmt: skip
+    tests = {}
+    for method in (Method.SIGMA, Method.EXACT):
+        runs = [check_run(log, params, method, index=i) for i, log in enumerate(logs)]
+        for run in runs:
+            cov = _run_block(run, slice(None), 3).cov
+            assert np.linalg.eigvalsh(cov)[0] > 0.0
+        tests[method] = same_robot_statistics(runs, params.cov_params).every_fix
+    sigma, exact = tests[Method.SIGMA], tests[Method.EXACT]
+    assert sigma.dof == exact.dof == 3 * sum(len(r.fixes) for r in runs)
+    assert sigma.dof > 300
+    assert math.isfinite(sigma.d2)
+    assert sigma.d2 == pytest.approx(exact.d2, rel=0.05)
+
+
+def test_every_fix_of_precise_dense_fixes_is_chi2_with_the_sigma_loadings() -> None:
+    # A fix every 0.5 s (68 a run, 204 innovations), 0.5 mm fixes and no model noise: the
+    # test then sees the parameter part alone, against C_fix. With the sigma points'
+    # loadings the stacked statistic of independent runs is chi2 (sum and KS); first
+    # order is far off (about 1.5 times the degrees of freedom). Encoders of 100 times the
+    # seed's resolution, so that the rounding of the counts to whole counts, which the
+    # model does not carry, stays below the fixes' error.
+    params = dataclasses.replace(
+        SEED_VEHICLE.with_uncertainty(model=ModelUncertainty(form=SEED_VEHICLE.model.form)),
+        counts_per_revolution=100 * SEED_VEHICLE.counts_per_revolution,
+    )
+    rng = np.random.default_rng(29)
+    path = parse_path("straight:3,arc:1:90,straight:2,arc:1:-90,straight:2")
+    runs = 300
+    d2: dict[Method, list[float]] = {Method.SIGMA: [], Method.EXACT: []}
+    for _ in range(runs):
+        log = simulate_run(path, params, rng, rate_hz=10.0, fix_interval_s=0.5).log
+        for method, values in d2.items():
+            test = same_robot_statistics([check_run(log, params, method)], params.cov_params)
+            values.append(test.every_fix.d2)
+    dof = test.every_fix.dof
+    assert dof == 204
+    lo, hi = stats.chi2.ppf(0.0005, dof * runs), stats.chi2.ppf(0.9995, dof * runs)
+    total = float(np.sum(d2[Method.SIGMA]))
+    assert lo <= total <= hi, total / (dof * runs)
+    assert stats.kstest(d2[Method.SIGMA], stats.chi2(dof).cdf).pvalue > 0.001
+    assert float(np.sum(d2[Method.EXACT])) > 1.3 * hi
