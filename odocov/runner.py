@@ -11,12 +11,14 @@ unexpected error, even a worker process that dies -- it becomes a
 :class:`~odocov.verify.LogFailure` in the result, in its input place.
 
 The pool hands the items to its workers in batches, so that a worker costs one
-process start (a fork: the imports are inherited) and one message per batch rather
-than per item. Its workers die with it: when the parent is stopped (SIGTERM, SIGINT,
-or any exception) it terminates them before it goes, and a worker whose parent
-vanishes is killed by the kernel (Linux ``PR_SET_PDEATHSIG``). Workers never hold
-the terminal: their standard streams point to ``/dev/null``, so a pipeline such as
-``odocov verify ... | tee`` ends when odocov does.
+process start (a fork: the imports and the items are inherited) and one message each
+way per batch rather than per item; when a worker dies on a batch, its items are done
+again one at a time, so that the one it died on is known. Its workers die with it:
+when the parent is stopped (SIGTERM, SIGINT, or any exception) it terminates them
+before it goes, and a worker whose parent vanishes is killed by the kernel (Linux
+``PR_SET_PDEATHSIG``). Workers never hold the terminal: their standard streams point
+to ``/dev/null``, so a pipeline such as ``odocov verify ... | tee`` ends when odocov
+does.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import ctypes
 import dataclasses
 import multiprocessing
 import os
+import pickle
 import signal
 import sys
 import traceback
@@ -165,11 +168,14 @@ def _die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-def _worker_main(conn: Connection, work: Callable[[Any], Any], parent_pid: int) -> None:
-    """A worker: receive batches of (index, item), send back one message per item.
+def _worker_main(
+    conn: Connection, work: Callable[[Any], Any], items: Sequence[Any], parent_pid: int
+) -> None:
+    """A worker: receive batches (ranges of item indices), send back one message a batch.
 
-    Messages: ``("ok", i, result)`` or ``("error", i, exception, traceback_text)``, in
-    the batch's order. ``None`` (or a closed connection) ends the worker.
+    The message is ``(start, outcomes)`` with one outcome per item from ``start`` on:
+    ``("ok", result)``, or ``("error", exception, traceback_text)`` for the last one when
+    ``work`` raised. ``None`` (or a closed connection) ends the worker.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's handler came with fork
@@ -185,33 +191,48 @@ def _worker_main(conn: Connection, work: Callable[[Any], Any], parent_pid: int) 
             return
         if batch is None:
             return
-        for i, item in batch:
+        outcomes: list[tuple[Any, ...]] = []
+        for i in batch:
             try:
-                message: tuple[Any, ...] = ("ok", i, work(item))
+                outcomes.append(("ok", work(items[i])))
             except Exception as err:
-                message = ("error", i, err, traceback.format_exc())
-            try:
-                conn.send(message)
-            except Exception as err:  # a result or an exception that cannot be pickled
-                conn.send(("error", i, RuntimeError(f"{type(err).__name__}: {err}"), ""))
+                outcomes.append(("error", err, traceback.format_exc()))
+                break
+        try:
+            conn.send((batch.start, outcomes))
+        except Exception:  # a result or an exception that cannot be pickled
+            conn.send((batch.start, _picklable(outcomes)))
+
+
+def _picklable(outcomes: list[tuple[Any, ...]]) -> list[tuple[Any, ...]]:
+    """The outcomes up to the first that cannot be pickled, which becomes an error."""
+    kept: list[tuple[Any, ...]] = []
+    for outcome in outcomes:
+        try:
+            pickle.dumps(outcome)
+        except Exception as err:
+            kept.append(("error", RuntimeError(f"{type(err).__name__}: {err}"), ""))
+            break
+        kept.append(outcome)
+    return kept
 
 
 class _Worker(Generic[T]):
     """One worker process, its end of the pipe, and the indices it has not answered yet."""
 
-    def __init__(self, context: Any, work: Callable[[T], Any]) -> None:
+    def __init__(self, context: Any, work: Callable[[T], Any], items: Sequence[T]) -> None:
         here, there = context.Pipe()
         self.process: BaseProcess = context.Process(
-            target=_worker_main, args=(there, work, os.getpid()), daemon=True
+            target=_worker_main, args=(there, work, items, os.getpid()), daemon=True
         )
         self.process.start()
         there.close()
         self.conn: Connection = here
         self.owed: deque[int] = deque()
 
-    def give(self, indices: range, items: Sequence[T]) -> None:
+    def give(self, indices: range) -> None:
         self.owed.extend(indices)
-        self.conn.send([(i, items[i]) for i in indices])
+        self.conn.send(indices)
 
     def stop(self) -> None:
         """End the process: ask, then terminate, then kill; always reaped."""
@@ -257,11 +278,13 @@ def run_in_processes(
     """``work`` applied to every item, in ``jobs`` processes, the results in item order.
 
     One job (or one item) works in this process. ``work`` must be a module-level
-    function and the items picklable: they cross into the worker processes, in
-    batches (see :data:`MAX_BATCH`). An exception in ``work`` is raised here, with the
-    worker's traceback as its cause (catch inside ``work`` what must not stop the
-    others). Whatever ends this call -- a result, an exception, SIGINT or SIGTERM
-    turned into an exception by the caller -- no worker process outlives it.
+    function and the items and results picklable: the results cross back from the
+    worker processes, a batch at a time (see :data:`MAX_BATCH`); the items are
+    inherited (a fork) or pickled once per worker (a spawn). An exception in ``work``
+    is raised here, with the worker's traceback as its cause (catch inside ``work``
+    what must not stop the others). Whatever ends this call -- a result, an exception,
+    SIGINT or SIGTERM turned into an exception by the caller -- no worker process
+    outlives it.
 
     Args:
         work: the function.
@@ -293,8 +316,8 @@ def run_in_processes(
     workers: list[_Worker[T]] = []
 
     def start_worker() -> None:
-        workers.append(_Worker(context, work))
-        workers[-1].give(pending.popleft(), items)
+        workers.append(_Worker(context, work, items))
+        workers[-1].give(pending.popleft())
 
     try:
         while len(workers) < count and pending:
@@ -310,21 +333,22 @@ def run_in_processes(
                 open_ = _drain(worker, finished)
                 if open_ and worker.process.sentinel not in ready:
                     if not worker.owed and pending:
-                        worker.give(pending.popleft(), items)
+                        worker.give(pending.popleft())
                     continue
-                # The worker is gone; what it sent before is read. Its item in hand fails,
-                # the rest of its batch goes back to the queue, and a new worker takes over.
+                # The worker is gone; what it sent before is read. The item it died on
+                # fails; of a batch of several, which one that was is not known, so they
+                # go back to the queue one by one, and a new worker takes over.
                 worker.process.join()
                 workers.remove(worker)
-                if worker.owed:
+                if len(worker.owed) == 1:
                     why = _death(worker.process)
                     i = worker.owed.popleft()
                     if on_crash is None:
                         raise WorkerDied(f"{why} while working on item {i}")
                     finished(i, on_crash(items[i], why))
-                    if worker.owed:
-                        pending.appendleft(range(worker.owed[0], worker.owed[-1] + 1))
-                        worker.owed.clear()
+                elif worker.owed:
+                    pending.extendleft(range(i, i + 1) for i in reversed(worker.owed))
+                    worker.owed.clear()
                 worker.stop()
                 if pending:
                     start_worker()
@@ -344,17 +368,17 @@ def _drain(worker: _Worker[Any], finished: Callable[[int, Any], None]) -> bool:
         try:
             if not worker.conn.poll():
                 return True
-            message = worker.conn.recv()
+            start, outcomes = worker.conn.recv()
         except (EOFError, OSError):
             return False
-        if message[0] == "error":
-            _, _, err, text = message
-            if text:
-                raise err from _RemoteTraceback(text)
-            raise err
-        _, i, outcome = message
-        worker.owed.remove(i)
-        finished(i, outcome)
+        for i, outcome in enumerate(outcomes, start):
+            if outcome[0] == "error":
+                _, err, text = outcome
+                if text:
+                    raise err from _RemoteTraceback(text)
+                raise err
+            worker.owed.remove(i)
+            finished(i, outcome[1])
 
 
 @dataclass(frozen=True)

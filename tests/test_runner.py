@@ -217,6 +217,17 @@ def raise_on_two(item: int) -> int:
     return item
 
 
+def unpicklable_on_four(item: int) -> Any:
+    """The item, or on 4 a result that cannot cross back to the parent (a lambda)."""
+    return (lambda: item) if item == 4 else item
+
+
+def die_on_thirteen(item: int) -> int:
+    if item == 13:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return item + 100
+
+
 def children() -> set[int]:
     """The pids of this process's living children (from /proc)."""
     me = os.getpid()
@@ -258,6 +269,29 @@ def test_an_error_in_the_work_is_raised_with_the_workers_traceback() -> None:
         run_in_processes(raise_on_two, list(range(40)), 2)
     assert isinstance(info.value.__cause__, Exception)
     assert "raise FileNotFoundError" in str(info.value.__cause__)  # the worker's traceback
+    assert children() == before
+
+
+@parallel
+def test_a_worker_that_dies_inside_a_batch_costs_only_its_item() -> None:
+    # 40 items on 2 workers go in batches of 5: the one that dies on 13 (in the middle of
+    # 10-14) answered nothing for that batch, whose items are done again one at a time.
+    crashed: list[int] = []
+
+    def on_crash(item: int, why: str) -> int:
+        crashed.append(item)
+        return -1
+
+    out = run_in_processes(die_on_thirteen, list(range(40)), 2, on_crash=on_crash)
+    assert out == [-1 if i == 13 else i + 100 for i in range(40)]
+    assert crashed == [13]
+
+
+@parallel
+def test_a_result_that_cannot_be_pickled_is_an_error() -> None:
+    before = children()
+    with pytest.raises(RuntimeError, match="pickle"):
+        run_in_processes(unpicklable_on_four, list(range(10)), 2)
     assert children() == before
 
 
