@@ -30,6 +30,8 @@ from typing import Any
 import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import Connection, MessageDefinitionFormat
+from rosbags.rosbag2.reader import DirectoryReader
+from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg
 from rosbags.typesys import get_typestore as _get_typestore
 
@@ -38,7 +40,7 @@ from odocov.io.bag.fastdecode import RawBatch
 from odocov.io.bag.storage import BATCH_SIZE, FastPathUnavailable, Storage, normalize_msgtype
 from odocov.io.bag.storage_mcap import McapStorage
 from odocov.io.bag.storage_ros1 import Ros1Reader, Ros1Storage
-from odocov.io.bag.storage_sqlite3 import Sqlite3Storage
+from odocov.io.bag.storage_sqlite3 import CountingSqlite3Reader, Sqlite3Storage
 
 #: Types for ROS 2 bags that carry no definitions (sqlite3 bags before Iron). The
 #: common messages (JointState, Odometry, poses, std_msgs) are the same in every distro.
@@ -130,14 +132,26 @@ class _LenientAnyReader(AnyReader):
         self.typestore = store
 
 
-def _without_message_index(reader: AnyReader) -> AnyReader:
-    """``reader`` with odocov's ROS 1 reader in place of rosbags' (see :class:`Ros1Reader`).
+def _odocov_readers(reader: AnyReader) -> AnyReader:
+    """``reader`` (not yet open) with odocov's readers in place of two of rosbags'.
 
-    rosbags' own keeps a Python tuple per message; odocov's reads the index records of
-    a chunk when it reads the chunk, and reads bags without an index.
+    ROS 1 (:class:`Ros1Reader`): rosbags' own keeps a Python tuple per message; odocov's
+    reads the index records of a chunk when it reads the chunk, and reads bags without
+    an index. sqlite3 (:class:`CountingSqlite3Reader`): the same connections and
+    metadata, counted in one scan instead of a join (0.39 s to 0.08 s for 1 M messages).
     """
     if not reader.is2:
         reader.readers = [Ros1Reader(Path(str(path))) for path in reader.paths]
+        return reader
+    for bag in reader.readers:
+        storage = getattr(bag, "storage", None)
+        if type(storage) is Sqlite3Reader:
+            bag.storage = CountingSqlite3Reader(storage.path)  # type: ignore[union-attr]
+        elif isinstance(storage, DirectoryReader):  # its storages are made when it opens
+            plugins = dict(storage.STORAGE_PLUGINS)
+            if plugins.get("sqlite3") is Sqlite3Reader:
+                plugins["sqlite3"] = CountingSqlite3Reader
+                storage.STORAGE_PLUGINS = plugins
     return reader
 
 
@@ -246,7 +260,7 @@ class BagSource:
         default = None
         while True:
             try:
-                reader = _without_message_index(AnyReader(self.files, default_typestore=default))
+                reader = _odocov_readers(AnyReader(self.files, default_typestore=default))
                 reader.open()
                 self._ros1_notes(reader)
                 return reader
@@ -263,7 +277,7 @@ class BagSource:
                 raise LogFormatError(_explain_open_error(self.path, str(err))) from err
         try:
             lenient = _LenientAnyReader(self.files, default_typestore=self.default_store)
-            _without_message_index(lenient).open()
+            _odocov_readers(lenient).open()
             self._ros1_notes(lenient)
         except Exception as err:
             raise LogFormatError(_explain_open_error(self.path, str(first))) from err

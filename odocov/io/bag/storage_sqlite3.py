@@ -9,11 +9,20 @@ a BLOB read as TEXT would not keep its bytes) is read row by row instead.
 from __future__ import annotations
 
 import sqlite3
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-from rosbags.interfaces import Connection
+from rosbags.interfaces import (
+    Connection,
+    ConnectionExtRosbag2,
+    MessageDefinition,
+    MessageDefinitionFormat,
+)
+from rosbags.rosbag2 import ReaderError
+from rosbags.rosbag2.metadata import ReaderMetadata, parse_qos
+from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
 
 from odocov.errors import LogFormatError
 from odocov.io.bag.fastdecode import RawBatch
@@ -136,3 +145,96 @@ def _rows(con: sqlite3.Connection, ids: list[int]) -> Iterator[RawBatch]:
             yield RawBatch.from_messages(times, datas)
     finally:
         con.close()
+
+
+# --- opening a .db3 file: its topics and their counts ------------------------------------
+
+#: Topics counted with one ``sum(topic_id = k)`` each in a single scan of the messages
+#: table; more are counted with ``GROUP BY`` (a sort), which costs the same for any number.
+#: Measured on the 1 M-message benchmark bag: 17 ms a term, 160 ms for the sort.
+_SUMMED_TOPICS = 8
+
+
+class CountingSqlite3Reader(Sqlite3Reader):
+    """rosbags' sqlite3 storage reader, opened with odocov's queries.
+
+    rosbags counts each topic's messages with a join of the topics and the messages
+    table grouped by topic, and takes the time range and the total with one more scan
+    (0.44 s for the 1 M-message benchmark bag, 4.7 s for 10 M). This reader counts them
+    in one scan of the messages table (0.08 s and 0.74 s for two topics) and takes the
+    first and last time stamps from the timestamp index; schema detection, message
+    definitions and connections follow the rosbag2 storage schemas 1 to 4 as rosbags
+    reads them, and everything else (the messages, closing) is rosbags' own.
+    """
+
+    def _open(self) -> None:
+        if self.dbconn is None:
+            raise ReaderError(f"Cannot open database {self.path}: not connected.")
+        db = self.dbconn
+
+        def rows(sql: str) -> list[tuple[Any, ...]]:
+            return list(db.cursor().execute(sql))
+
+        tables = {name for (name,) in rows("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        if not {"messages", "topics"} <= tables:
+            raise ReaderError(f"Cannot open database {self.path} or database missing tables.")
+        columns = {row[1] for row in rows("PRAGMA table_info(topics)")}
+        if "schema" in tables:
+            found = rows("SELECT schema_version FROM schema")
+            schema = int(found[0][0]) if found else -1
+        else:
+            schema = 2 if "offered_qos_profiles" in columns else 1
+        msgtypes: list[dict[str, str]] = []
+        if schema >= 4:
+            msgtypes = [
+                {"name": name, "encoding": encoding, "msgdef": msgdef, "digest": digest}
+                for name, encoding, msgdef, digest in rows(
+                    "SELECT topic_type, encoding, encoded_message_definition,"
+                    " type_description_hash FROM message_definitions ORDER BY id"
+                )
+            ]
+        formats = {"ros2msg": MessageDefinitionFormat.MSG, "ros2idl": MessageDefinitionFormat.IDL}
+
+        def definition(msgtype: str) -> MessageDefinition:
+            for entry in msgtypes:
+                if entry["name"] == msgtype:
+                    return MessageDefinition(formats[entry["encoding"]], entry["msgdef"])
+            return MessageDefinition(MessageDefinitionFormat.NONE, "")
+
+        qos = ", offered_qos_profiles" if schema >= 2 else ", ''"
+        digest = ", type_description_hash" if schema >= 4 else ", ''"
+        topics = rows(
+            f"SELECT id, name, type, serialization_format{qos}{digest} FROM topics ORDER BY id"
+        )
+        counts = _topic_counts(rows, [int(t[0]) for t in topics])
+        connections = []
+        for cid, name, msgtype, fmt, profiles, hashed in topics:
+            ext = ConnectionExtRosbag2(fmt, parse_qos(profiles) if schema >= 2 else [])
+            count = counts.get(cid, 0)
+            connections.append(
+                Connection(cid, name, msgtype, definition(msgtype), hashed, count, ext, self)
+            )
+        self.connections = connections
+        ((first,),) = rows("SELECT MIN(timestamp) FROM messages")
+        ((last,),) = rows("SELECT MAX(timestamp) FROM messages")
+        total = sum(counts.values())
+        self.schema = schema
+        self.msgtypes = msgtypes
+        if first is None or last is None:
+            self.metadata = ReaderMetadata(0, 2**63 - 1, 0, total, None, None, None, None)
+        else:
+            end = int(last) + 1
+            self.metadata = ReaderMetadata(
+                end - int(first), int(first), end, total, None, None, None, None
+            )
+
+
+def _topic_counts(rows: Callable[[str], list[tuple[Any, ...]]], ids: list[int]) -> dict[int, int]:
+    """Messages of each topic id (every id that has messages, listed or not)."""
+    if 0 < len(ids) <= _SUMMED_TOPICS:
+        terms = ", ".join(f"total(topic_id = {i})" for i in ids)
+        ((*sums, everything),) = rows(f"SELECT {terms}, count(*) FROM messages")
+        counts = {i: int(n) for i, n in zip(ids, sums, strict=True)}
+        if int(everything) == sum(counts.values()):
+            return counts
+    return {i: int(n) for i, n in rows("SELECT topic_id, count(*) FROM messages GROUP BY topic_id")}
