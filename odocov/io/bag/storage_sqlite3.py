@@ -52,7 +52,10 @@ class Sqlite3Storage:
                 raise FastPathUnavailable("topic ids not found")
             marks = ",".join("?" * len(ids))
             (encoding,) = con.execute("PRAGMA encoding").fetchone()
-            lo, hi = con.execute("SELECT MIN(id), MAX(id) FROM messages").fetchone()
+            # Two queries: SQLite finds a lone MIN or MAX of the row id at once, but scans
+            # the whole table for the two together (0.08 s for 1 M messages).
+            (lo,) = con.execute("SELECT MIN(id) FROM messages").fetchone()
+            (hi,) = con.execute("SELECT MAX(id) FROM messages").fetchone()
             first = con.execute(
                 f"SELECT length(data) FROM messages WHERE topic_id IN ({marks}) LIMIT 1", ids
             ).fetchone()
