@@ -66,9 +66,9 @@ class McapStorage:
         return min(lows), max(highs)
 
 
-def _decompress(data: bytes, compression: str, size: int) -> bytes:
+def _decompress(data: bytes | memoryview, compression: str, size: int) -> bytes:
     if compression == "":
-        return data
+        return bytes(data)
     if compression == "lz4":
         import lz4.frame
 
@@ -121,7 +121,8 @@ def _read_message_index(handle: Any, offset: int, channel: int) -> npt.NDArray[n
     return np.frombuffer(body, dtype="<u8").reshape(-1, 2)
 
 
-def _read_chunk(handle: Any, index: Any) -> bytes:
+def _read_chunk(handle: Any, index: Any) -> memoryview:
+    """The records of a chunk, decompressed (an uncompressed chunk's are not copied)."""
     handle.seek(index.chunk_start_offset)
     record = handle.read(index.chunk_length)
     if len(record) != index.chunk_length or record[0] != 0x06:
@@ -131,7 +132,8 @@ def _read_chunk(handle: Any, index: Any) -> bytes:
     compression = record[41 : 41 + clen].decode()
     (rlen,) = struct.unpack_from("<Q", record, 41 + clen)
     start = 49 + clen
-    data = _decompress(record[start : start + rlen], compression, usize)
+    records = memoryview(record)[start : start + rlen]
+    data = records if compression == "" else memoryview(_decompress(records, compression, usize))
     if len(data) != usize:
         raise LogFormatError(f"MCAP chunk at offset {index.chunk_start_offset}: size mismatch")
     if crc and zlib.crc32(data) != crc:
@@ -139,7 +141,7 @@ def _read_chunk(handle: Any, index: Any) -> bytes:
     return data
 
 
-def _walk_chunk(data: bytes, channels: set[int]) -> tuple[list[int], list[int]]:
+def _walk_chunk(data: memoryview, channels: set[int]) -> tuple[list[int], list[int]]:
     """Offsets and log times of the message records of ``channels`` in a chunk."""
     offsets, times = [], []
     pos, end = 0, len(data)
