@@ -492,7 +492,10 @@ def _bag_info(doc: Mapping[str, Any]) -> str:
         f"log        {doc['log']}",
         f"storage    {doc['storage']}, {len(files)} file{'s' if len(files) != 1 else ''}",
     ]
-    if doc["start"] is None:
+    if doc["start"] is None and doc["messages"]:
+        n = doc["messages"]
+        lines.append(f"time       unknown: {n} message{'s' if n != 1 else ''} without time stamps")
+    elif doc["start"] is None:
         lines.append("time       no messages")
     else:
         lines.append(

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import sqlite3
+from contextlib import closing
 from pathlib import Path
 
 import numpy as np
@@ -138,3 +140,22 @@ def test_reference_frame_flag_is_parsed_at_the_flag(bag: Path, value: str) -> No
     result = run("info", bag, "--reference-frame", value)
     assert result.exit_code == 2
     assert f"--reference-frame: {value!r} is not PARENT:CHILD" in result.output
+
+
+def test_info_of_messages_without_time_stamps(tmp_path: Path) -> None:
+    # rosbags gives such a storage an empty time range (start 2^63 - 1, end 0): the
+    # summary says the time is unknown instead of printing that range.
+    db3 = tmp_path / "untimed.db3"
+    with closing(sqlite3.connect(db3)) as db:
+        db.execute("CREATE TABLE topics(id INTEGER PRIMARY KEY, name TEXT NOT NULL,"
+                   " type TEXT NOT NULL, serialization_format TEXT NOT NULL)")  # fmt: skip
+        db.execute("CREATE TABLE messages(id INTEGER PRIMARY KEY, topic_id INTEGER,"
+                   " timestamp INTEGER, data BLOB)")  # fmt: skip
+        db.execute("INSERT INTO topics VALUES (1, '/x', 'std_msgs/msg/Int32', 'cdr')")
+        db.executemany("INSERT INTO messages VALUES (?, 1, NULL, x'00')", [(1,), (2,)])
+        db.commit()
+    result = run("info", db3)
+    assert result.exit_code == 0, result.output
+    assert "time       unknown: 2 messages without time stamps" in result.output
+    doc = json.loads(run("info", db3, "--json", "-").output)
+    assert doc["start"] is None and doc["messages"] == 2

@@ -335,17 +335,26 @@ class BagSource:
 
     @property
     def start_ns(self) -> int | None:
-        """Log time of the first message [ns], None for a bag without messages."""
-        if not self.reader.message_count:
+        """Log time of the first message [ns], None for a bag without messages (or
+        without time stamps)."""
+        if not self._timed:
             return None
         return int(self.reader.start_time)
 
     @property
     def end_ns(self) -> int | None:
-        """Log time of the last message [ns], None for a bag without messages."""
-        if not self.reader.message_count:
+        """Log time of the last message [ns], None for a bag without messages (or
+        without time stamps)."""
+        if not self._timed:
             return None
         return int(self.reader.end_time) - 1
+
+    @property
+    def _timed(self) -> bool:
+        """Whether the bag has messages and a time range (rosbags gives an empty range,
+        start after end, for a storage whose messages carry no time stamps)."""
+        reader = self.reader
+        return bool(reader.message_count) and int(reader.start_time) < int(reader.end_time)
 
     @property
     def message_count(self) -> int:
