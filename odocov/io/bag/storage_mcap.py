@@ -66,9 +66,9 @@ class McapStorage:
         return min(lows), max(highs)
 
 
-def _decompress(data: bytes | memoryview, compression: str, size: int) -> bytes:
+def _decompress(data: memoryview, compression: str, size: int) -> bytes | memoryview:
     if compression == "":
-        return bytes(data)
+        return data
     if compression == "lz4":
         import lz4.frame
 
@@ -133,7 +133,7 @@ def _read_chunk(handle: Any, index: Any) -> memoryview:
     (rlen,) = struct.unpack_from("<Q", record, 41 + clen)
     start = 49 + clen
     records = memoryview(record)[start : start + rlen]
-    data = records if compression == "" else memoryview(_decompress(records, compression, usize))
+    data = memoryview(_decompress(records, compression, usize))
     if len(data) != usize:
         raise LogFormatError(f"MCAP chunk at offset {index.chunk_start_offset}: size mismatch")
     if crc and zlib.crc32(data) != crc:
