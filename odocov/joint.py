@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from odocov.propagation.sigma import symmetric_root
 from odocov.stats import chi2_quantile, chi2_sf
 
 FloatArray = npt.NDArray[np.float64]
@@ -210,9 +211,7 @@ def shared_part(
     width = max((b.loadings.shape[1] for b in blocks if b.loadings is not None), default=0)
     if width == 0:
         return list(blocks), cov_root(cov_params)
-    c = np.asarray(cov_params, dtype=np.float64).reshape(3, 3)
-    values, vectors = np.linalg.eigh(0.5 * (c + c.T))
-    s = (vectors * np.sqrt(np.maximum(values, 0.0))) @ vectors.T
+    s = symmetric_root(cov_params)
     out = []
     for b in blocks:
         u = b.loadings

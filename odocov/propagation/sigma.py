@@ -77,6 +77,7 @@ __all__ = [
     "ellipse_coverage",
     "sigma_moments",
     "sigma_points",
+    "symmetric_root",
 ]
 
 #: h, the distance of the sigma points from the nominal one in standard deviations:
@@ -107,13 +108,22 @@ def sigma_points(cov_params: npt.ArrayLike) -> FloatArray:
     return _sigma_points(tuple(c.reshape(-1).tolist())).copy()
 
 
+def symmetric_root(cov_params: npt.ArrayLike) -> FloatArray:
+    """S, the symmetric square root of C_p (S S^T = C_p; a singular C_p is fine): the
+    coordinates z of the sigma points, eps = S z.
+
+    Args:
+        cov_params: (3, 3) symmetric positive semi-definite C_p [m^2].
+    """
+    c = np.asarray(cov_params, dtype=np.float64).reshape(3, 3)
+    values, vectors = np.linalg.eigh(0.5 * (c + c.T))
+    return np.asarray((vectors * np.sqrt(np.maximum(values, 0.0))) @ vectors.T)
+
+
 @functools.lru_cache(maxsize=64)
 def _sigma_points(cov: tuple[float, ...]) -> FloatArray:
     """:func:`sigma_points` of C_p given by its nine entries (one vehicle's logs share it)."""
-    c = np.array(cov).reshape(3, 3)
-    values, vectors = np.linalg.eigh(0.5 * (c + c.T))
-    roots = (vectors * np.sqrt(np.maximum(values, 0.0))) @ vectors.T  # S, S S^T = C_p
-    axes = SIGMA_STEP * roots.T  # rows h s_i
+    axes = SIGMA_STEP * symmetric_root(np.array(cov)).T  # rows h s_i
     cross = np.array([axes[i] + axes[j] for i, j in _PAIRS])
     return np.concatenate((axes, -axes, cross))
 
