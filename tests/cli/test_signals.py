@@ -24,8 +24,9 @@ from click.testing import CliRunner
 from odocov.cli.main import cli
 from tests.vehicles import ROBOT_TOML
 
-#: Enough short logs that two workers take a second or more.
-LOGS = 300
+#: Enough short logs that two workers take a second or more (1000 take about 1.6 s, 300
+#: only 0.6 s: a signal 0.2 s after the workers start could come after the work).
+LOGS = 1000
 
 
 @pytest.fixture(scope="module")
