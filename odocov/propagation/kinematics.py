@@ -463,6 +463,8 @@ class BlockReckoning:
         (``steps``: the kept poses' steps from the block's first, -1 for its start).
 
         Depends on its arguments only (it runs on a worker thread on a long run)."""
+        if self.relative and self.rr.shape[0] > 1:
+            return _relative_moves(self, nr, nl, cum_r, cum_l, steps)
         scale, rr, rl, b = self.scale, self.rr, self.rl, self.b
         a_r, a_l = scale * nr, scale * nl
         heading = heading_at(self.h0, rr, rl, b, scale * cum_r[:-1], scale * cum_l[:-1])
@@ -491,6 +493,138 @@ class BlockReckoning:
             self._keep_poses(keep, xy, cum_r, cum_l)
         self._xy[0] += moves.x
         self._xy[1] += moves.y
+
+
+#: Taylor coefficients, in v = x^2, of sin(x)/x and of (1 - cos x) / x^2.
+_SINC = tuple((-1.0) ** k / math.factorial(2 * k + 1) for k in range(9))
+_VERSC = tuple((-1.0) ** k / math.factorial(2 * k + 2) for k in range(9))
+#: The series above are summed for v up to this (|x| <= 0.5, where nine terms reach the
+#: tolerance); beyond it the closed forms are taken.
+_POLY_BELOW = _SERIES_BELOW * _SERIES_BELOW
+
+
+def _poly(v: FloatArray, largest: float, coefficients: tuple[float, ...]) -> FloatArray:
+    """sum_k c_k v^k (0 <= v <= largest <= _POLY_BELOW) by Horner's rule in place, with
+    the terms down to _SERIES_TOLERANCE of the first at v = largest."""
+    terms = 1
+    while terms < len(coefficients):
+        if abs(coefficients[terms]) * largest**terms < _SERIES_TOLERANCE:
+            break
+        terms += 1
+    if terms == 1:
+        return np.full_like(v, coefficients[0])
+    acc = v * coefficients[terms - 1]
+    acc += coefficients[terms - 2]
+    for c in reversed(coefficients[: terms - 2]):
+        acc *= v
+        acc += c
+    return acc
+
+
+def _relative_moves(
+    reck: BlockReckoning,
+    nr: FloatArray,
+    nl: FloatArray,
+    cum_r: FloatArray,
+    cum_l: FloatArray,
+    steps: IndexArray,
+) -> _Moves:
+    """:meth:`BlockReckoning._moves` of the differences of rows 1.. from row 0, with one
+    sine and cosine per step (row 0's) instead of one per row and step.
+
+    Row r moves along phi_r = phi_0 + delta_r, and delta_r = kR_r MR - kL_r ML is linear
+    in the cumulative wheel rotations up to the step's direction (MR = turn_r + a_r / 2
+    for ``midpoint`` and ``arc``, turn_r for ``euler``), with kR_r = RR_r / b_r -
+    RR_0 / b_0 taken from the rows' differences so that it keeps its digits. Within a
+    block delta_r = delta_r(start) + e_r with e_r small (a few milliradians at most on
+    a vehicle whose parameters are known to a per mille): cos and sin of delta_r follow
+    from those of its value at the block's start and Taylor series of e_r. With L_r the
+    move's length, the difference is then rotated once by phi_0::
+
+        Phi_r - Phi_0 = R(phi_0) [L_r cos delta_r - L_0, L_r sin delta_r]
+
+    with cos delta_r - 1 and L_r - L_0 kept apart, so the small differences keep more
+    digits than the difference of two rounded moves would.
+    """
+    scale, rr, rl, b = reck.scale, reck.rr, reck.rl, reck.b
+    rr0, rl0, b0 = float(rr[0, 0]), float(rl[0, 0]), float(b[0, 0])
+    a_r, a_l = scale * nr, scale * nl
+    s_r, s_l = rr * a_r, rl * a_l
+    length = 0.5 * (s_r + s_l)
+    if reck.integration is Integration.EULER:
+        m_r, m_l = cum_r[:-1], cum_l[:-1]
+    else:
+        m_r, m_l = cum_r[:-1] + 0.5 * nr, cum_l[:-1] + 0.5 * nl
+        if reck.integration is Integration.ARC:  # L = ds sin(u)/u, u = dtheta / 2
+            u = s_r - s_l
+            u *= 0.5 / b
+            v = u * u
+            largest = float(v.max())
+            length *= _poly(v, largest, _SINC) if largest <= _POLY_BELOW else chord_factor(u)
+    turn_r, turn_l = scale * m_r, scale * m_l
+    phi0 = (rr0 * turn_r - rl0 * turn_l) / b0 + reck.h0
+    c0, s0 = np.cos(phi0), np.sin(phi0)
+    # delta_r = kR_r turn_r - kL_r turn_l: delta at the block's start, e_r the rest
+    db = b[1:] - b0
+    k_r = ((rr[1:] - rr0) * b0 - rr0 * db) / (b[1:] * b0)
+    k_l = ((rl[1:] - rl0) * b0 - rl0 * db) / (b[1:] * b0)
+    start = k_r * float(turn_r[0]) - k_l * float(turn_l[0])  # (R - 1, 1)
+    e = k_r * (scale * (m_r - m_r[0]))
+    e -= k_l * (scale * (m_l - m_l[0]))
+    v = e * e
+    largest = float(v.max())
+    if largest <= _POLY_BELOW:
+        c_start, s_start = np.cos(start), np.sin(start)
+        versed = 2.0 * np.sin(0.5 * start) ** 2  # 1 - cos(start), without cancellation
+        minus = _poly(v, largest, _VERSC)  # 1 - cos e
+        minus *= v
+        sin_e = _poly(v, largest, _SINC)
+        sin_e *= e
+        # cos(start + e) - 1 = -(1 - cos start) - cos(start) (1 - cos e) - sin(start) sin e
+        cos_m1 = -c_start * minus
+        cos_m1 -= s_start * sin_e
+        cos_m1 -= versed
+        # sin(start + e) = sin start (1 - (1 - cos e)) + cos(start) sin e
+        sin_d = c_start * sin_e
+        sin_d -= s_start * minus
+        sin_d += s_start
+    else:  # a block too long for the series (parameters known to a few per cent)
+        delta = start + e
+        cos_m1 = np.sin(0.5 * delta)
+        cos_m1 *= cos_m1
+        cos_m1 *= -2.0
+        sin_d = np.sin(delta)
+    moved = length[1:]
+    along = moved * cos_m1  # L_r cos delta - L_0
+    along += moved - length[0]
+    across = moved * sin_d  # L_r sin delta
+    inside = steps[steps >= 0]
+    if inside.size:
+        dx = c0 * along
+        dx -= s0 * across
+        dy = s0 * along
+        dy += c0 * across
+        sums = [_upto(part, inside) for part in (dx, dy)]
+        x, y = sums[0][:, -1:], sums[1][:, -1:]
+        upto = [part[:, np.searchsorted(np.unique(inside), inside)] for part in sums]
+    else:
+        # einsum, not matmul: a threaded BLAS costs more to wake than this product takes.
+        x = (np.einsum("ij,j->i", along, c0) - np.einsum("ij,j->i", across, s0))[:, None]
+        y = (np.einsum("ij,j->i", along, s0) + np.einsum("ij,j->i", across, c0))[:, None]
+        upto = []
+    zero = np.zeros((1, 1))
+    if upto:
+        upto = [np.vstack((np.zeros((1, part.shape[1])), part)) for part in upto]
+    return _Moves(np.vstack((zero, x)), np.vstack((zero, y)), upto)
+
+
+def _upto(part: FloatArray, inside: IndexArray) -> FloatArray:
+    """(rows, U + 1 or U) sums of ``part`` over steps 0..j for the U distinct j of
+    ``inside``, then over the whole block (the last column is the block's sum)."""
+    n = part.shape[1]
+    bounds = np.concatenate(([0], np.unique(inside) + 1))
+    bounds = bounds[bounds < n]
+    return np.cumsum(np.add.reduceat(part, bounds, axis=1), axis=1)
 
 
 class _Moves(NamedTuple):

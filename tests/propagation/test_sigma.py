@@ -10,7 +10,7 @@ import pytest
 
 from odocov.params import ModelUncertainty, RobotParams
 from odocov.propagation import Integration, Method, make_propagator, propagate
-from odocov.propagation.kinematics import dead_reckon, endpoints
+from odocov.propagation.kinematics import BlockReckoning, dead_reckon, endpoints
 from odocov.propagation.sigma import (
     SIGMA_STEP,
     Comparison,
@@ -152,6 +152,68 @@ def test_loadings_carry_the_covariance_between_steps() -> None:
     linear = float(minor[0] @ (a[0] @ params.cov_params @ a[1].T)[:2, :2] @ minor[1])
     assert predicted == pytest.approx(sampled, abs=4 * se)
     assert abs(linear - sampled) > 10 * se
+
+
+def _differences_long_double(
+    nr: FloatArray,
+    nl: FloatArray,
+    rows: FloatArray,
+    heading0: float,
+    scheme: Integration,
+    at: npt.NDArray[np.intp],
+) -> npt.NDArray[np.longdouble]:
+    """The x-y differences of rows 1.. from row 0 at the steps ``at``, each row dead-reckoned
+    on its own in long double (64-bit mantissa on x86-64) with the module's formulas
+    (4000 counts a revolution)."""
+    ld = np.longdouble
+    scale = 2 * np.pi * ld(1) / ld(4000)
+    cum_r = np.concatenate(([ld(0)], np.cumsum(nr.astype(ld))))
+    cum_l = np.concatenate(([ld(0)], np.cumsum(nl.astype(ld))))
+    rr, rl, b = (rows[:, j : j + 1].astype(ld) for j in range(3))
+    s_r, s_l = rr * scale * nr.astype(ld), rl * scale * nl.astype(ld)
+    ds, dtheta = (s_r + s_l) / 2, (s_r - s_l) / b
+    direction = ld(heading0) + (rr * scale * cum_r[:-1] - rl * scale * cum_l[:-1]) / b
+    length = ds
+    if scheme is not Integration.EULER:
+        direction = direction + dtheta / 2
+    if scheme is Integration.ARC:
+        u = dtheta / 2
+        length = ds * np.where(u == 0, ld(1), np.sin(u) / np.where(u == 0, ld(1), u))
+    moves = [length * np.cos(direction), length * np.sin(direction)]
+    start = np.zeros((rows.shape[0], 1), ld)
+    upto = [np.concatenate((start, np.cumsum(m, axis=1)), axis=1) for m in moves]
+    return np.stack([(c[1:] - c[0])[:, at] for c in upto], axis=-1)
+
+
+@pytest.mark.parametrize("spread", [1.0, 300.0])
+@pytest.mark.parametrize("scheme", list(Integration))
+def test_sigma_reckonings_keep_their_digits(scheme: Integration, spread: float) -> None:
+    # The sigma points' differences from the nominal reckoning, taken with one sine and
+    # cosine per step (the nominal's) and Taylor series of the rest within a block,
+    # against each point reckoned on its own in long double: within 1e-13 of the
+    # largest difference, over 200 000 steps (31 blocks; the heading turns through 365
+    # rad in all), with kept poses repeated, at a block's start and at the end. With
+    # deviations 300 times the paper's the series do not reach in any block: the closed
+    # forms take over.
+    if np.finfo(np.longdouble).eps > 1e-18:
+        pytest.skip("long double is not extended precision here")  # (not x86-64)
+    params = RobotParams(4000, 0.0898, 0.0897, 0.7543, 2e-4, 2e-4, 5e-4)
+    rng = np.random.default_rng(7)
+    n = 200_000
+    k = np.arange(n)
+    nr = np.floor(20 * (1 + 0.6 * np.sin(k / 9000.0)) + rng.random(n))
+    nl = np.floor(20 * (1 + 0.6 * np.cos(k / 5000.0)) + rng.random(n))
+    rows = np.vstack((params.nominal, params.nominal + spread * sigma_points(params.cov_params)))
+    at = np.array([0, 1, 6553, 6553, 50_000, 131_073, n - 1, n])
+    reckoning = BlockReckoning(rows, 4000, scheme, 0.4, relative=True)
+    reckoning.add(nr, nl, at[:-1])
+    index, got = reckoning.finish(at[-1:])
+    np.testing.assert_array_equal(index, at)
+    want = _differences_long_double(nr, nl, rows, 0.4, scheme, at)
+    error = np.abs(got[:, :, :2] - want.astype(np.float64)).max()
+    assert error <= 1e-13 * np.abs(want).max().astype(np.float64)
+    # (the differences are metres: the parameters' share of the pose, not rounding)
+    assert np.abs(want).max() > 1e-3
 
 
 def test_streaming_sigma_equals_batch() -> None:
