@@ -543,8 +543,9 @@ def _relative_moves(
 
         Phi_r - Phi_0 = R(phi_0) [L_r cos delta_r - L_0, L_r sin delta_r]
 
-    with cos delta_r - 1 and L_r - L_0 kept apart, so the small differences keep more
-    digits than the difference of two rounded moves would.
+    with cos delta_r - 1 and L_r - L_0 kept apart. The differences are as accurate as
+    those of the rows' own moves (against long double, a few 1e-15 of the largest on the
+    paper's vehicle either way), for 0.42-0.45 of the instructions (callgrind).
     """
     scale, rr, rl, b = reck.scale, reck.rr, reck.rl, reck.b
     rr0, rl0, b0 = float(rr[0, 0]), float(rl[0, 0]), float(b[0, 0])
