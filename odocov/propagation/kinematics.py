@@ -336,6 +336,12 @@ def model_noise(
 RECKON_ELEMENTS = 1 << 16
 #: Steps a block of :func:`dead_reckon` holds at least (many parameter sets are split).
 _MIN_BLOCK_STEPS = 1024
+#: Blocks of at least this many steps take the differences of a relative reckoning with
+#: one cosine and sine a step (:func:`_relative_moves`); shorter ones row by row, where
+#: the anchored form's twice as many numpy calls cost more than its passes save (ten
+#: rows: 84 us against 62 us for a block of 169 steps, 220 us against 230 us for 1000,
+#: 1.0 ms against 1.3 ms for 6553; /work/notes/s7/crossover.py).
+ANCHORED_FROM_STEPS = 1024
 
 
 class BlockReckoning:
@@ -463,7 +469,7 @@ class BlockReckoning:
         (``steps``: the kept poses' steps from the block's first, -1 for its start).
 
         Depends on its arguments only (it runs on a worker thread on a long run)."""
-        if self.relative and self.rr.shape[0] > 1:
+        if self.relative and self.rr.shape[0] > 1 and nr.shape[0] >= ANCHORED_FROM_STEPS:
             return _relative_moves(self, nr, nl, cum_r, cum_l, steps)
         scale, rr, rl, b = self.scale, self.rr, self.rl, self.b
         a_r, a_l = scale * nr, scale * nl

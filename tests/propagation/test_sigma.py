@@ -9,7 +9,7 @@ import numpy.typing as npt
 import pytest
 
 from odocov.params import ModelUncertainty, RobotParams
-from odocov.propagation import Integration, Method, make_propagator, propagate
+from odocov.propagation import Integration, Method, kinematics, make_propagator, propagate
 from odocov.propagation.kinematics import BlockReckoning, dead_reckon, endpoints
 from odocov.propagation.sigma import (
     SIGMA_STEP,
@@ -191,20 +191,21 @@ def test_sigma_reckonings_keep_their_digits(scheme: Integration, spread: float) 
     # The sigma points' differences from the nominal reckoning, taken with one sine and
     # cosine per step (the nominal's) and Taylor series of the rest within a block,
     # against each point reckoned on its own in long double: within 1e-13 of the
-    # largest difference, over 200 000 steps (31 blocks; the heading turns through 365
-    # rad in all), with kept poses repeated, at a block's start and at the end. With
-    # deviations 300 times the paper's the series do not reach in any block: the closed
-    # forms take over.
+    # largest difference, over 197 000 steps (31 blocks; the heading turns through 363
+    # rad in all), with kept poses repeated, at a block's start and at the end (the last,
+    # short block is reckoned row by row). With deviations 300 times the paper's the
+    # series do not reach in any block: the closed forms take over.
     if np.finfo(np.longdouble).eps > 1e-18:
         pytest.skip("long double is not extended precision here")  # (not x86-64)
     params = RobotParams(4000, 0.0898, 0.0897, 0.7543, 2e-4, 2e-4, 5e-4)
     rng = np.random.default_rng(7)
-    n = 200_000
+    n = 197_000  # 30 blocks of 6553 steps and one of 410
     k = np.arange(n)
     nr = np.floor(20 * (1 + 0.6 * np.sin(k / 9000.0)) + rng.random(n))
     nl = np.floor(20 * (1 + 0.6 * np.cos(k / 5000.0)) + rng.random(n))
     rows = np.vstack((params.nominal, params.nominal + spread * sigma_points(params.cov_params)))
     at = np.array([0, 1, 6553, 6553, 50_000, 131_073, n - 1, n])
+    assert (n % 6553) < kinematics.ANCHORED_FROM_STEPS  # the last block: row by row
     reckoning = BlockReckoning(rows, 4000, scheme, 0.4, relative=True)
     reckoning.add(nr, nl, at[:-1])
     index, got = reckoning.finish(at[-1:])
