@@ -202,15 +202,23 @@ class SigmaReckoning:
         params: nominal parameters and C_p.
         integration: the scheme of each step.
         pose0: X_0 = [x, y, theta].
+        threads: work a long run's blocks on worker threads (:class:`BlockReckoning`).
     """
 
-    def __init__(self, params: RobotParams, integration: Integration, pose0: npt.ArrayLike) -> None:
+    def __init__(
+        self,
+        params: RobotParams,
+        integration: Integration,
+        pose0: npt.ArrayLike,
+        *,
+        threads: bool = True,
+    ) -> None:
         nominal = params.nominal
         rows = np.vstack((nominal, nominal + sigma_points(params.cov_params)))
         heading0 = float(np.asarray(pose0, dtype=np.float64).reshape(3)[2])
         self._reckoning = BlockReckoning(
             rows, params.counts_per_revolution, integration, heading0, relative=True,
-            threads=True,
+            threads=threads,
         )  # fmt: skip
 
     def add(self, n_right: FloatArray, n_left: FloatArray, keep: npt.ArrayLike = ()) -> None:

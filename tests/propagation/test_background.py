@@ -81,10 +81,12 @@ def test_threaded_sigma_points_are_the_same_numbers(
         real(self, *args, **kwargs)  # type: ignore[arg-type]
 
     monkeypatch.setattr(bg.InOrder, "__init__", spy)
-    threaded = propagate(nr, nl, PARAMS, method=Method.SIGMA, integration=scheme, at=at)
+    threaded = propagate(
+        nr, nl, PARAMS, method=Method.SIGMA, integration=scheme, at=at, threads=True
+    )
     assert started, "the threaded path was not taken"
     _inline(monkeypatch)
-    inline = propagate(nr, nl, PARAMS, method=Method.SIGMA, integration=scheme, at=at)
+    inline = propagate(nr, nl, PARAMS, method=Method.SIGMA, integration=scheme, at=at, threads=True)
     for a, b in zip(_fields(threaded), _fields(inline), strict=True):
         assert np.array_equal(a, b)
 
@@ -164,7 +166,7 @@ def test_an_error_on_a_worker_reaches_the_caller(monkeypatch: pytest.MonkeyPatch
     monkeypatch.setattr(kinematics.BlockReckoning, "_moves", failing)
     nr, nl = _counts()
     with pytest.raises(MemoryError, match="block 3"):
-        propagate(nr, nl, PARAMS, method=Method.SIGMA)
+        propagate(nr, nl, PARAMS, method=Method.SIGMA, threads=True)
 
 
 @pytest.mark.usefixtures("threaded")
@@ -206,8 +208,32 @@ def test_one_processor_means_no_thread(monkeypatch: pytest.MonkeyPatch) -> None:
     started: list[int] = []
     monkeypatch.setattr(bg, "InOrder", lambda *a: started.append(1))
     nr, nl = _counts(steps=5000)
-    propagate(nr, nl, PARAMS, method=Method.SIGMA)
+    propagate(nr, nl, PARAMS, method=Method.SIGMA, threads=True)
     assert not started
+
+
+def test_propagate_on_arrays_starts_no_thread_unless_asked(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """propagate() keeps a long run on the caller's thread by default (threads cost more
+    than they save where the caller has nothing else to do); threads=True starts them."""
+    monkeypatch.setattr(bg, "THREAD_AFTER_STEPS", 1000)
+    monkeypatch.setattr(bg, "second_core", lambda: True)
+    started: list[int] = []
+    real = bg.InOrder.__init__
+
+    def spy(self: bg.InOrder, *args: object, **kwargs: object) -> None:
+        started.append(1)
+        real(self, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(bg.InOrder, "__init__", spy)
+    nr, nl = _counts(steps=5000)
+    alone = propagate(nr, nl, PARAMS, method=Method.SIGMA)
+    assert not started
+    threaded = propagate(nr, nl, PARAMS, method=Method.SIGMA, threads=True)
+    assert started == [1]
+    assert np.array_equal(alone.cov, threaded.cov)
+    assert not _workers()
 
 
 def test_worker_threads_ask_glibc_for_heap_slack(monkeypatch: pytest.MonkeyPatch) -> None:
