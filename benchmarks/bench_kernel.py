@@ -2,21 +2,24 @@
 
 The default method re-integrates the counts with ten parameter sets (the nominal one and
 the nine sigma points, :mod:`odocov.propagation.sigma`): on long logs that is most of a
-replay (3.0 s of the 10 M-row CSV's 6.3 s). odocov does it with numpy, about 25 passes
-over (10, block) arrays besides the cosines and sines. This script times that against
-the same recursion written as one loop and compiled with numba (not a dependency of
-odocov: ``pip install numba`` to run it), on the same counts, and checks that the two
-agree. It answers how far the README's "a compiled kernel" would go, and what it costs
-(numba's import and the first call's compilation).
+replay. odocov does it with numpy, with one cosine and sine a step (the nominal's) and
+about fifty passes over (9, block) arrays (:func:`odocov.propagation.kinematics.
+_relative_moves`). This script times that against the straightforward recursion, a
+cosine and sine per parameter set and step, written as one loop and compiled with numba
+(not a dependency of odocov: ``pip install numba`` to run it), on the same counts, and
+checks that the two agree. It answers how far the README's "a compiled kernel" would
+go, and what it costs (numba's import and the first call's compilation).
 
 The loop does per step and parameter set what :class:`odocov.propagation.kinematics.
 BlockReckoning` does for the arc scheme: the heading from the counts summed since the
 start, the chord factor sin(u)/u, and the difference from the nominal set's increment,
 summed with its rounding error (two-sum) as the streaming form does.
 
-Measured (2 cores, load 0.7-0.8): numpy 2.92 s (2.90-3.06), the numba loop 2.44 s
-(2.42-2.47), 1.2x faster; numpy's cosine and sine of as many headings alone 1.37 s. The
-cosines and sines (libm's in the loop) are most of either.
+Measured (2 cores, 10 M steps): numpy 2.16 s (2.05-2.41), the numba loop 2.54 s
+(2.47-2.68), 0.9x as fast, at load 1.1 (2026-12-17); numpy's cosine and sine of as many
+headings alone 1.52 s. With a cosine and sine per set and step numpy took 2.92 s
+(2.90-3.06) and the loop 2.44 s (2.42-2.47) at load 0.7-0.8 a round earlier: libm's
+cosines and sines are most of the loop; a loop of numpy's anchored form would drop them.
 
 Run:  python benchmarks/bench_kernel.py [--steps 10000000] [--repeats 5]
 """
