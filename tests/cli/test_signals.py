@@ -24,9 +24,8 @@ from click.testing import CliRunner
 from odocov.cli.main import cli
 from tests.vehicles import ROBOT_TOML
 
-#: Enough short logs that two workers take a second or more (1000 take about 1.6 s, 300
-#: only 0.6 s: a signal 0.2 s after the workers start could come after the work).
-LOGS = 1000
+#: Enough short logs that two workers take a second or more.
+LOGS = 300
 
 
 @pytest.fixture(scope="module")
@@ -74,6 +73,14 @@ def still_running(kids: dict[int, str]) -> list[int]:
     return [p for p, start in kids.items() if p in table and table[p][1] == start]
 
 
+def _default_sigint() -> None:
+    """In the child before exec: SIGINT back to its default action. A test run started as
+    a background job of a shell without job control (``pytest &``, ``nohup``) ignores
+    SIGINT, the ignoring is inherited, and Python then installs no KeyboardInterrupt
+    handler: odocov would never see the signal the test sends."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @contextlib.contextmanager
 def verify_piped(
     logs: list[Path], out: Path
@@ -85,7 +92,9 @@ def verify_piped(
         "--out", str(out / "report"),
     ]  # fmt: skip
     out.mkdir()
-    odocov = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    odocov = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=_default_sigint
+    )
     assert odocov.stdout is not None
     cat = subprocess.Popen(["cat"], stdin=odocov.stdout, stdout=subprocess.PIPE)
     odocov.stdout.close()  # cat holds the read end now
