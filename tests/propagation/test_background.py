@@ -60,6 +60,19 @@ def _inline(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(bg, "THREAD_AFTER_STEPS", 1 << 62)
 
 
+def _count_starts(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """A list that gains an item each time worker threads are started (InOrder made)."""
+    started: list[int] = []
+    real = bg.InOrder.__init__
+
+    def spy(self: bg.InOrder, *args: object, **kwargs: object) -> None:
+        started.append(1)
+        real(self, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(bg.InOrder, "__init__", spy)
+    return started
+
+
 def _fields(p: object) -> list[FloatArray]:
     names = ("index", "pose", "cov", "mean_shift", "first_order_cov", "random_cov")
     return [np.asarray(getattr(p, n)) for n in names]
@@ -73,14 +86,7 @@ def test_threaded_sigma_points_are_the_same_numbers(
     """propagate() with poses kept in many blocks: bit for bit the numbers of one thread."""
     nr, nl = _counts()
     at = np.array([0, 1, 999, 1000, 1001, 6553, 6554, 13107, 20000, 33333, STEPS])
-    started: list[int] = []
-    real = bg.InOrder.__init__
-
-    def spy(self: bg.InOrder, *args: object, **kwargs: object) -> None:
-        started.append(1)
-        real(self, *args, **kwargs)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(bg.InOrder, "__init__", spy)
+    started = _count_starts(monkeypatch)
     threaded = propagate(
         nr, nl, PARAMS, method=Method.SIGMA, integration=scheme, at=at, threads=True
     )
@@ -219,14 +225,7 @@ def test_propagate_on_arrays_starts_no_thread_unless_asked(
     than they save where the caller has nothing else to do); threads=True starts them."""
     monkeypatch.setattr(bg, "THREAD_AFTER_STEPS", 1000)
     monkeypatch.setattr(bg, "second_core", lambda: True)
-    started: list[int] = []
-    real = bg.InOrder.__init__
-
-    def spy(self: bg.InOrder, *args: object, **kwargs: object) -> None:
-        started.append(1)
-        real(self, *args, **kwargs)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(bg.InOrder, "__init__", spy)
+    started = _count_starts(monkeypatch)
     nr, nl = _counts(steps=5000)
     alone = propagate(nr, nl, PARAMS, method=Method.SIGMA)
     assert not started

@@ -185,7 +185,7 @@ def _differences_long_double(
     return np.stack([(c[1:] - c[0])[:, at] for c in upto], axis=-1)
 
 
-@pytest.mark.parametrize("spread", [1.0, 300.0])
+@pytest.mark.parametrize("spread", [1.0, 3.0, 300.0])
 @pytest.mark.parametrize("scheme", list(Integration))
 def test_sigma_reckonings_keep_their_digits(scheme: Integration, spread: float) -> None:
     # The sigma points' differences from the nominal reckoning, taken with one sine and
@@ -193,8 +193,9 @@ def test_sigma_reckonings_keep_their_digits(scheme: Integration, spread: float) 
     # against each point reckoned on its own in long double: within 1e-13 of the
     # largest difference, over 197 000 steps (31 blocks; the heading turns through 363
     # rad in all), with kept poses repeated, at a block's start and at the end (the last,
-    # short block is reckoned row by row). With deviations 300 times the paper's the
-    # series do not reach in any block: the closed forms take over.
+    # short block is reckoned row by row). With deviations 3 times the paper's the
+    # series need up to eight terms (e^2 up to 0.2 in a block); with 300 times they do
+    # not reach in any block, and the closed forms take over.
     if np.finfo(np.longdouble).eps > 1e-18:
         pytest.skip("long double is not extended precision here")  # (not x86-64)
     params = RobotParams(4000, 0.0898, 0.0897, 0.7543, 2e-4, 2e-4, 5e-4)
