@@ -542,10 +542,12 @@ def _relative_moves(
     in the cumulative wheel rotations up to the step's direction (MR = turn_r + a_r / 2
     for ``midpoint`` and ``arc``, turn_r for ``euler``), with kR_r = RR_r / b_r -
     RR_0 / b_0 taken from the rows' differences so that it keeps its digits. Within a
-    block delta_r = delta_r(start) + e_r with e_r small (a few milliradians at most on
-    a vehicle whose parameters are known to a per mille): cos and sin of delta_r follow
-    from those of its value at the block's start and Taylor series of e_r. With L_r the
-    move's length, the difference is then rotated once by phi_0::
+    block delta_r = delta_r(start) + e_r, and e_r, which grows with the wheels' rotation
+    in the block, stays small (the paper's vehicle at 20 counts a step: |e_r| <= 0.15
+    rad over 6553 steps): cos and sin of delta_r follow from those of its value at the
+    block's start and Taylor series of e_r, with as many terms as the block's largest
+    e_r needs (closed forms beyond |e_r| = 0.5). With L_r the move's length, the
+    difference is then rotated once by phi_0::
 
         Phi_r - Phi_0 = R(phi_0) [L_r cos delta_r - L_0, L_r sin delta_r]
 
@@ -595,7 +597,7 @@ def _relative_moves(
         sin_d = c_start * sin_e
         sin_d -= s_start * minus
         sin_d += s_start
-    else:  # a block too long for the series (parameters known to a few per cent)
+    else:  # beyond the series: large deviations, or a block of much wheel rotation
         delta = start + e
         cos_m1 = np.sin(0.5 * delta)
         cos_m1 *= cos_m1
