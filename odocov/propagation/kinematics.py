@@ -613,9 +613,11 @@ def _relative_moves(
         dx -= s0 * across
         dy = s0 * along
         dy += c0 * across
-        sums = [_upto(part, inside) for part in (dx, dy)]
+        kept = np.unique(inside)
+        column = np.searchsorted(kept, inside)  # each kept step's column of the sums
+        sums = [_upto(part, kept) for part in (dx, dy)]
         x, y = sums[0][:, -1:], sums[1][:, -1:]
-        upto = [part[:, np.searchsorted(np.unique(inside), inside)] for part in sums]
+        upto = [part[:, column] for part in sums]
     else:
         # einsum, not matmul: a threaded BLAS costs more to wake than this product takes.
         x = (np.einsum("ij,j->i", along, c0) - np.einsum("ij,j->i", across, s0))[:, None]
@@ -627,11 +629,11 @@ def _relative_moves(
     return _Moves(np.vstack((zero, x)), np.vstack((zero, y)), upto)
 
 
-def _upto(part: FloatArray, inside: IndexArray) -> FloatArray:
-    """(rows, U + 1 or U) sums of ``part`` over steps 0..j for the U distinct j of
-    ``inside``, then over the whole block (the last column is the block's sum)."""
+def _upto(part: FloatArray, kept: IndexArray) -> FloatArray:
+    """(rows, U + 1 or U) sums of ``part`` over steps 0..j for the U steps j of ``kept``
+    (increasing, distinct), then over the whole block (the last column is its sum)."""
     n = part.shape[1]
-    bounds = np.concatenate(([0], np.unique(inside) + 1))
+    bounds = np.concatenate(([0], kept + 1))
     bounds = bounds[bounds < n]
     return np.cumsum(np.add.reduceat(part, bounds, axis=1), axis=1)
 
