@@ -13,7 +13,7 @@ the numbers are the same either way.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -149,6 +149,7 @@ def propagate_log(
     track_every: int | None = None,
     check_time: float | None = None,
     keep_range: tuple[int, int] | None = None,
+    watch: Callable[[SampleBlock], None] | None = None,
 ) -> Kept:
     """Replay a log's wheel data from ``t_start`` to its last sample, in one reading.
 
@@ -167,6 +168,8 @@ def propagate_log(
         track_every: keep every n-th pose and the last; None keeps none.
         check_time: the time of the check, one of ``at_times``; None: the endpoint.
         keep_range: (lo, hi): keep every pose X_lo .. X_hi too.
+        watch: called with every block of counts, from the log's first sample to its
+            last, once each, in time order (verify's fingerprint reads them so).
 
     Raises:
         LogFormatError: the start or a wanted time lies outside the encoder log, or a
@@ -197,6 +200,8 @@ def propagate_log(
         last_t, last_counts = t_start, np.full(2, np.nan)
         for block in again():
             check.add(block)
+            if watch is not None:
+                watch(block)
             steps = grid.add(block)
             if not grid.started:
                 continue

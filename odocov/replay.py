@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +23,7 @@ import numpy.typing as npt
 
 from odocov.datapath import propagate_log
 from odocov.errors import LogFormatError, StartError
-from odocov.log import Log
+from odocov.log import Log, SampleBlock
 from odocov.params import RobotParams
 from odocov.propagation import (
     DEFAULT_METHOD,
@@ -294,6 +295,7 @@ def replay(
     track_every: int | None = None,
     check_time: float | None = None,
     start: StartSpec | Start | None = None,
+    watch: Callable[[SampleBlock], None] | None = None,
 ) -> Replay:
     """Propagate a log from its start to its last encoder sample.
 
@@ -313,6 +315,8 @@ def replay(
         check_time: time [s] of the linearisation check, one of ``at_times``; default
             the endpoint.
         start: how the run starts (:func:`run_start`), or a start already decided.
+        watch: called with each block of the log's counts as the replay reads them
+            (:func:`odocov.datapath.propagate_log`).
 
     Raises:
         LogFormatError: the start or a wanted time lies outside the encoder log.
@@ -334,6 +338,7 @@ def replay(
         kept = propagate_log(
             log.wheels, params, method, integration=scheme, pose0=begin.pose, cov0=begin.cov,
             t_start=begin.t_s, at_times=wanted, track_every=track_every, check_time=check_time,
+            watch=watch,
         )  # fmt: skip
     except LogFormatError as err:
         raise LogFormatError(named(log.source, str(err))) from None

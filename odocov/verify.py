@@ -51,7 +51,7 @@ from odocov.angles import wrap_angle
 from odocov.ellipse import Ellipse, confidence_ellipse
 from odocov.errors import LogFormatError
 from odocov.joint import RunBlock, StackedTest, run_block, stacked_test
-from odocov.log import Log, steps_from
+from odocov.log import Log, SampleBlock, steps_from
 from odocov.montecarlo.endpoint import Sampled, SampledFixes, Sampling, sampled_fix_tests
 from odocov.montecarlo.sampling import sample_runs
 from odocov.params import DEFAULT_EFFECTS, EffectName, RobotParams, with_effects
@@ -490,10 +490,11 @@ def check_run(
         track_every = max(1, math.ceil(len(log.wheels) / track_points))
     propagated = propagation_of(method)
     scheme = default_integration(propagated) if integration is None else integration
+    wheels = WheelDigest()  # the fingerprint's, from the replay's reading of the counts
     result = replay(
         log, with_effects(params, effects), propagated, integration=scheme,
         at_times=fix_t[compared], track_every=track_every,
-        check_time=float(fix_t[compared][-1]), start=begin,
+        check_time=float(fix_t[compared][-1]), start=begin, watch=wheels.add,
     )  # fmt: skip
 
     odo = np.array(result.at.pose)
@@ -550,7 +551,7 @@ def check_run(
         notes=tuple(notes),
         index=index,
         sampled=sampled,
-        fingerprint=log_fingerprint(log, params, scheme),
+        fingerprint=log_fingerprint(log, params, scheme, wheels),
     )
 
 
@@ -607,8 +608,33 @@ def _significant(values: npt.ArrayLike, digits: int) -> bytes:
     return np.asarray(rounded + 0.0, dtype=np.float64).tobytes()  # + 0.0: -0 is 0
 
 
+class WheelDigest:
+    """The wheel data's part of :func:`log_fingerprint`, fed the count blocks in time order.
+
+    A replay feeds it the blocks it reads anyway (``watch`` of
+    :func:`odocov.replay.replay`), so that verify reads a log's wheel data once, not a
+    second time for the fingerprint.
+    """
+
+    def __init__(self) -> None:
+        self.series = [_SeriesDigest(q) for q in (_TIME_QUANTUM_S, _COUNT_QUANTUM, _COUNT_QUANTUM)]
+        self.samples = 0
+        self.t0 = 0.0  # the time of the first sample
+
+    def add(self, block: SampleBlock) -> None:
+        """Take the next block of counts."""
+        if self.samples == 0 and len(block):
+            self.t0 = float(block.t_s[0])
+        self.samples += len(block)
+        for part, values in zip(self.series, (block.t_s, block.right, block.left), strict=True):
+            part.add(values)
+
+
 def log_fingerprint(
-    log: Log, params: RobotParams, integration: Integration = Integration.ARC
+    log: Log,
+    params: RobotParams,
+    integration: Integration = Integration.ARC,
+    wheels: WheelDigest | None = None,
 ) -> str:
     """A digest of what a log gives verify: its encoder counts and its reference fixes.
 
@@ -628,25 +654,22 @@ def log_fingerprint(
         log: the run.
         params: n0 (wheel angles) and the nominal parameters (odometry tracks).
         integration: the scheme an odometry track is rebuilt with.
+        wheels: the digest of the log's count blocks (:func:`odocov.wheels.count_blocks`
+            with these params and integration), fed already; None: they are read here.
 
     Returns:
         A hex digest (32 characters).
     """
-    series = [_SeriesDigest(q) for q in (_TIME_QUANTUM_S, _COUNT_QUANTUM, _COUNT_QUANTUM)]
-    samples = 0
-    t0 = 0.0
-    for block in count_blocks(log.wheels, params, integration=integration):
-        if samples == 0 and len(block):
-            t0 = float(block.t_s[0])
-        samples += len(block)
-        for part, values in zip(series, (block.t_s, block.right, block.left), strict=True):
-            part.add(values)
+    if wheels is None:
+        wheels = WheelDigest()
+        for block in count_blocks(log.wheels, params, integration=integration):
+            wheels.add(block)
     digest = hashlib.blake2b(digest_size=16)
-    digest.update(np.array([samples, len(log.fixes)], dtype=np.int64).tobytes())
-    for part in series:  # the times, the right and the left counts
+    digest.update(np.array([wheels.samples, len(log.fixes)], dtype=np.int64).tobytes())
+    for part in wheels.series:  # the times, the right and the left counts
         digest.update(part.digest.digest())
     fixes = log.fixes
-    digest.update(_quantised(fixes.t_s - t0, _TIME_QUANTUM_S))
+    digest.update(_quantised(fixes.t_s - wheels.t0, _TIME_QUANTUM_S))
     digest.update(fixes.known.tobytes())
     # Headings as their cosine and sine: the same heading unwrapped (a CSV) or from a
     # quaternion (a bag) is the same, on either side of +-pi.

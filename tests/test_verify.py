@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
@@ -16,9 +17,12 @@ import pytest
 from scipy import stats
 
 from odocov.errors import LogFormatError
-from odocov.log import EncoderSamples, Fixes, Log, WheelUnit
-from odocov.params import ModelUncertainty, RobotParams
+from odocov.io import csvdir, read_log, spool
+from odocov.io.csvdir import write_csv_log
+from odocov.log import EncoderSamples, Fixes, Log, OdometryTrack, WheelStream, WheelUnit
+from odocov.params import DEFAULT_EFFECTS, Effect, EffectName, ModelUncertainty, RobotParams
 from odocov.propagation import DEFAULT_METHOD, Integration, Method, propagate
+from odocov.propagation.kinematics import integrate
 from odocov.replay import StartFrom, StartSpec
 from odocov.simulate import parse_path, simulate_run
 from odocov.verify import (
@@ -32,6 +36,7 @@ from odocov.verify import (
     set_statistics,
     summarize,
 )
+from odocov.wheels import encoder_counts
 from tests.vehicles import SEED_VEHICLE, scaled
 
 FloatArray = npt.NDArray[np.float64]
@@ -646,6 +651,44 @@ def test_the_fingerprint_is_the_counts_and_fixes_in_any_form(params: RobotParams
     other = Fixes(fx.t_s, fx.pose, fx.cov * 1.01, fx.has_cov)
     assert log_fingerprint(dataclasses.replace(log, fixes=other), params) != base
     assert log_fingerprint(dataclasses.replace(log, fixes=without_heading(fx)), params) != base
+
+
+@pytest.mark.parametrize("form", ["counts", "track", "stream", "late", "thermal"])
+def test_the_fingerprint_from_the_replays_reading_is_the_one_read_alone(
+    params: RobotParams, form: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # check_run digests the count blocks its replay reads (no second reading): the same
+    # digest as log_fingerprint reading the log alone, for counts held whole, an odometry
+    # track (rebuilt into counts), a log read in many blocks and spooled (and one whose
+    # run starts at a fix 2 s in, after several blocks), and params with another C_p
+    # (the effects: the counts are the declared params').
+    log, used = _counts_log(params), params
+    if form == "late":
+        fx = log.fixes
+        log = dataclasses.replace(
+            log, fixes=Fixes(fx.t_s + [2.0, 0.0], fx.pose, fx.cov, fx.has_cov)
+        )
+    if form == "track":
+        counts = encoder_counts(log.wheels, params)
+        poses = integrate(np.diff(counts.right), np.diff(counts.left), params.nominal,
+                          params.counts_per_revolution)  # fmt: skip
+        log = dataclasses.replace(log, wheels=OdometryTrack(counts.t_s, poses))
+    if form in ("stream", "late"):
+        monkeypatch.setattr(csvdir, "BLOCK_BYTES", 400)
+        monkeypatch.setattr(spool, "HOLD_SAMPLES", 30)
+        enc = log.wheels
+        assert isinstance(enc, EncoderSamples)
+        write_csv_log(tmp_path / "run", enc.t_s, enc.left, enc.right, log.fixes)
+        log = read_log(tmp_path / "run")
+        assert isinstance(log.wheels, WheelStream)
+    elif form == "thermal":
+        used = dataclasses.replace(params, thermal=Effect(10.0, np.array([2e-5, 2e-5, 8e-5])))
+    effects = (EffectName.NORMAL, EffectName.THERMAL) if form == "thermal" else DEFAULT_EFFECTS
+    run = check_run(log, used, effects=effects)
+    assert run.fingerprint == log_fingerprint(log, used, run.integration)
+    assert run.start.t_s == (2.0 if form == "late" else 0.0)
+    if form not in ("track", "late"):  # a track's counts are rebuilt: the same to rounding
+        assert run.fingerprint == log_fingerprint(_counts_log(params), params)
 
 
 def test_copies_are_reported_and_counted_once(params: RobotParams) -> None:
