@@ -22,7 +22,7 @@ from odocov.errors import LogFormatError, OdocovError
 from odocov.io import csvdir, read_log
 from odocov.io.csvdir import read_csv_log, write_csv_log
 from odocov.io.options import CountsMode, ReadOptions
-from odocov.log import Fixes, Log, WheelStream, WheelUnit, steps_from
+from odocov.log import EncoderSamples, Fixes, Log, WheelStream, WheelUnit, steps_from
 from odocov.wheels import encoder_counts
 from tests.io.bags import samples, whole
 from tests.io.csvlogs import ENCODERS, FIXES, FIXES_COV, make_log
@@ -927,6 +927,48 @@ def test_pandas_never_sees_a_segment_whose_first_row_is_wider(
     monkeypatch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
     monkeypatch.setattr(csvdir, "LARGE_SEGMENT_BYTES", segment_bytes)
     assert log_error(root) == expected
+
+
+@pytest.mark.parametrize("size", [0, 1, 8191, 8192, 8193, 1 << 20])
+def test_lines_are_counted_alike_by_bytes_and_by_numpy(size: int) -> None:
+    """Short data are counted by ``bytes.count``, long by numpy: the same count of
+    physical lines, with or without the last line's end, blank lines and CR LF among them."""
+    rng = np.random.default_rng(size)
+    data = bytes(rng.choice(np.frombuffer(b"0123456789.,\n\r", dtype=np.uint8), size))
+    for text in (data, data + b"\n", data + b"7"):
+        expected = text.count(b"\n") + (0 if not text or text.endswith(b"\n") else 1)
+        assert csvdir._count_lines(text) == expected
+    assert (len(data) >= csvdir._NUMPY_COUNT_BYTES) == (size >= 8192)
+
+
+def test_a_long_file_read_in_large_segments_keeps_every_row(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Segments counted by numpy (above its threshold): the same log as one read whole."""
+    rows = 5000
+    t = np.arange(rows) * 0.01
+    counts = np.cumsum(np.arange(rows) % 7)
+    write_csv_log(tmp_path / "run", t, counts, 2 * counts)
+    whole = read_csv_log(tmp_path / "run")
+    monkeypatch.setattr(csvdir, "WHOLE_FILE_MAX_BYTES", -1)
+    monkeypatch.setattr(csvdir, "LARGE_SEGMENT_BYTES", 1 << 14)  # 5 segments above 8 KiB
+    parsed: list[int] = []
+    parse = csvdir._parse_segment
+
+    def spy(layout: Any, data: bytes) -> Any:
+        parsed.append(len(data))
+        return parse(layout, data)
+
+    monkeypatch.setattr(csvdir, "_parse_segment", spy)
+    segmented = read_csv_log(tmp_path / "run")
+    assert len(parsed) >= 4 and min(parsed[:-1]) >= csvdir._NUMPY_COUNT_BYTES
+    written = np.array([float(f"{v:.9f}") for v in t])  # the times as written, 9 decimals
+    for log in (whole, segmented):
+        wheels = log.wheels.materialize() if isinstance(log.wheels, WheelStream) else log.wheels
+        assert isinstance(wheels, EncoderSamples)
+        np.testing.assert_array_equal(wheels.left, counts)
+        np.testing.assert_array_equal(wheels.right, 2 * counts)
+        np.testing.assert_array_equal(wheels.t_s, written)
 
 
 def test_segments_are_whole_lines_and_the_whole_file(tmp_path: Path) -> None:
