@@ -164,7 +164,7 @@ class RawBatch:
         return self.buf[start : start + int(self.lengths[i])].tobytes()
 
     @staticmethod
-    def from_messages(t_ns: Sequence[int], datas: Sequence[bytes]) -> RawBatch:
+    def from_messages(t_ns: Sequence[int] | IntArray, datas: Sequence[bytes]) -> RawBatch:
         """A batch from separate byte strings (one concatenation, no per-message arrays)."""
         lengths = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
         starts = np.zeros(len(datas), dtype=np.int64)

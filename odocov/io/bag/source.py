@@ -10,7 +10,8 @@ records) goes through ``AnyReader.messages`` instead; results are equal.
 
 Traps handled here (see the real bags in ``tests/data``): a ROS 2 directory is opened
 through its storage files, not through ``metadata.yaml`` (whose topic ids may
-be ordered differently from the storage's), unless the bag is compressed;
+be ordered differently from the storage's), unless the bag is compressed (then
+rosbags' directory reader opens it, and :data:`DIRECTORY` reads the files it opened);
 split bags and bags without ``metadata.yaml`` are a list of storage files; a
 type definition rosbags cannot parse (service events) only makes that type
 undecodable instead of the whole bag unreadable.
@@ -38,6 +39,7 @@ from rosbags.typesys import get_typestore as _get_typestore
 from odocov.errors import LogFormatError
 from odocov.io.bag.fastdecode import RawBatch
 from odocov.io.bag.storage import BATCH_SIZE, FastPathUnavailable, Storage, normalize_msgtype
+from odocov.io.bag.storage_directory import DirectoryStorage
 from odocov.io.bag.storage_mcap import McapStorage
 from odocov.io.bag.storage_ros1 import Ros1Reader, Ros1Storage
 from odocov.io.bag.storage_sqlite3 import CountingSqlite3Reader, Sqlite3Storage
@@ -55,9 +57,20 @@ STORAGES: dict[str, Storage] = {
 }
 
 
-def storage_of(file: Path) -> Storage | None:
-    """The raw back end for a storage file, None for a directory or an unknown suffix."""
+def _file_storage(file: Path) -> Storage | None:
     return STORAGES.get(file.suffix) if file.is_file() else None
+
+
+#: The raw back end of a compressed bag directory (its files by their own back ends).
+DIRECTORY = DirectoryStorage(_file_storage)
+
+
+def storage_of(file: Path) -> Storage | None:
+    """The raw back end for a storage file or a compressed bag directory (which
+    AnyReader is given only then, :func:`resolve_storage`), None for an unknown suffix."""
+    if file.is_dir():
+        return DIRECTORY
+    return _file_storage(file)
 
 
 def _natural_key(path: Path) -> list[Any]:

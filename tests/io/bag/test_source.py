@@ -7,13 +7,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rosbags.rosbag2.reader import DirectoryReader
+from rosbags.rosbag2.storage_mcap import McapReader
 
 from odocov.errors import LogFormatError, OdocovError
 from odocov.io import LogKind, detect_kind, read_log
-from odocov.io.bag.source import BagSource
+from odocov.io.bag.source import DIRECTORY, BagSource, storage_of
+from odocov.io.bag.storage_sqlite3 import CountingSqlite3Reader
 from odocov.io.bag.writer import write_bag
 from odocov.log import EncoderSamples, Log
-from tests.io.bags import INT32, Kit, Stream, error_line, samples
+from tests.io.bags import INT32, Kit, Stream, error_line, general, raw, samples, storage_file
 
 
 @pytest.mark.parametrize(
@@ -68,7 +71,13 @@ def test_directory_with_two_storage_kinds_is_refused(kit: Kit) -> None:
 
 @pytest.mark.parametrize("fmt", ["mcap-dir", "sqlite3"])
 @pytest.mark.parametrize("mode", ["file", "message"])
-def test_compressed_ros2_bag_uses_the_general_path(kit: Kit, mode: str, fmt: str) -> None:
+def test_a_compressed_ros2_bag_is_read_through_its_storage_files(
+    kit: Kit, mode: str, fmt: str
+) -> None:
+    """rosbags' directory reader opens it (and decompresses the files of ``file``
+    compression); the directory back end reads the files it opened with their own back
+    ends and decompresses ``message`` frames itself: the messages rosbags gives, and the
+    sqlite3 files through odocov's counting reader."""
     ros = kit.ros(False)
     enc = samples(kit.sample_log(n=200))
     stamps = [kit.ns(float(t)) for t in enc.t_s]
@@ -82,7 +91,18 @@ def test_compressed_ros2_bag_uses_the_general_path(kit: Kit, mode: str, fmt: str
     ]
     path = kit.write("zbag", fmt, streams, ros, compression=mode)
     with BagSource(path) as bag:
-        assert bag.storage == "rosbag2"  # the directory itself, decompressed by rosbags
+        assert bag.storage == "rosbag2"  # the directory itself, opened by rosbags
+        (directory,) = [r.storage for r in bag.reader.readers]  # type: ignore[union-attr]
+        assert isinstance(directory, DirectoryReader)
+        kinds = {"sqlite3": CountingSqlite3Reader, "mcap-dir": McapReader}
+        assert [type(s) for s in directory.storages] == [kinds[fmt]]
+        for topic in ("/left_ticks", "/right_ticks"):
+            file, owner, conns = storage_file(bag, topic)
+            backend = storage_of(file)
+            assert backend is DIRECTORY and owner is directory
+            fast = raw(backend.batches(file, owner, conns))  # no FastPathUnavailable
+            assert fast == general(bag, conns) and len(fast) == 200
+            assert backend.time_range(file, owner, conns) == (stamps[0], stamps[-1])
     back = samples(read_log(path))
     np.testing.assert_array_equal(back.left, enc.left)
     np.testing.assert_array_equal(back.right, enc.right)

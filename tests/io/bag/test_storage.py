@@ -10,7 +10,7 @@ import pytest
 from rosbags.interfaces import Connection
 
 from odocov.io.bag.fastdecode import RawBatch
-from odocov.io.bag.source import STORAGES, BagSource, storage_of
+from odocov.io.bag.source import DIRECTORY, STORAGES, BagSource, storage_of
 from odocov.io.bag.storage import FastPathUnavailable, Storage, normalize_msgtype
 from odocov.io.bag.writer import write_bag
 from tests.io.bags import Kit, general, raw, storage_file
@@ -53,11 +53,36 @@ def test_registry_picks_by_suffix() -> None:
     }
 
 
-def test_no_back_end_for_a_directory_or_another_suffix(tmp_path: Path) -> None:
+def test_no_file_back_end_for_a_directory_or_another_suffix(tmp_path: Path) -> None:
+    """A directory (named like a storage file or not) gets the directory back end, which
+    serves only a rosbag2 directory reader's bag; another suffix gets none."""
     (tmp_path / "run.mcap").mkdir()
     (tmp_path / "run.db3-wal").write_bytes(b"")
-    assert storage_of(tmp_path / "run.mcap") is None
+    assert storage_of(tmp_path / "run.mcap") is DIRECTORY
     assert storage_of(tmp_path / "run.db3-wal") is None
+    with pytest.raises(FastPathUnavailable, match="not a rosbag2 bag directory"):
+        DIRECTORY.batches(tmp_path / "run.mcap", object(), [])
+
+
+@pytest.mark.parametrize("sized", [True, False])
+def test_message_frames_are_decompressed_with_or_without_their_size(sized: bool) -> None:
+    """rosbag2's message compression: one zstd frame a message; a frame that does not
+    say its size (another writer's) is decompressed as a stream."""
+    import zstandard
+
+    from odocov.io.bag.storage_directory import _decompressed
+
+    rng = np.random.default_rng(5)
+    messages = [bytes(rng.integers(0, 3, int(n), dtype=np.uint8)) for n in rng.integers(0, 90, 50)]
+    pack = zstandard.ZstdCompressor(write_content_size=sized)
+    frames = [pack.compress(m) for m in messages]
+    known = zstandard.get_frame_parameters(frames[1]).content_size != zstandard.CONTENTSIZE_UNKNOWN
+    assert known == sized
+    t_ns = np.arange(50, dtype=np.int64) * 7
+    batches = [RawBatch.from_messages(t_ns[:20], frames[:20]),
+               RawBatch.from_messages(t_ns[20:], frames[20:])]  # fmt: skip
+    out = list(_decompressed([iter(batches[:1]), iter(batches[1:])]))
+    assert raw(out) == list(zip(t_ns.tolist(), messages, strict=True))
 
 
 class Refusing:
