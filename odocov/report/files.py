@@ -24,6 +24,7 @@ built beside its target and swapped in at the end. An exception, SIGINT or SIGTE
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import secrets
 import shutil
@@ -195,13 +196,24 @@ class _Checker:
 
     def __init__(self, inputs: Iterable[Path], force: bool) -> None:
         self.force = force
-        self.inputs = [(p, p.resolve()) for p in inputs if not _is_stdout(p)]
-        self.input_ids = set()
+        self._given = [p for p in inputs if not _is_stdout(p)]
+        self.taken: dict[Path, Path] = {}  # resolved output -> as given
+
+    @functools.cached_property
+    def inputs(self) -> list[tuple[Path, Path]]:
+        """(as given, resolved) of each input: resolved once an output is checked (a
+        verify of 1000 logs without outputs resolves none of them)."""
+        return [(p, p.resolve()) for p in self._given]
+
+    @functools.cached_property
+    def input_ids(self) -> set[tuple[int, int]]:
+        """(device, inode) of each input that exists."""
+        ids = set()
         for _, real in self.inputs:
             with contextlib.suppress(OSError):
                 st = real.stat()
-                self.input_ids.add((st.st_dev, st.st_ino))
-        self.taken: dict[Path, Path] = {}  # resolved output -> as given
+                ids.add((st.st_dev, st.st_ino))
+        return ids
 
     def not_an_input(self, path: Path, real: Path) -> None:
         for given, inp in self.inputs:
