@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import shutil
+import sqlite3
+from contextlib import closing
 from pathlib import Path
 
 import numpy as np
@@ -106,6 +108,24 @@ def test_a_compressed_ros2_bag_is_read_through_its_storage_files(
     back = samples(read_log(path))
     np.testing.assert_array_equal(back.left, enc.left)
     np.testing.assert_array_equal(back.right, enc.right)
+
+
+def test_a_damaged_frame_of_a_message_compressed_bag_is_one_clear_error(kit: Kit) -> None:
+    """A message whose zstd frame is broken: the log's error names the bag and the topic
+    (no traceback from the decompressor)."""
+    ros = kit.ros(False)
+    stamps = [kit.ns(0.01 * k) for k in range(100)]
+    streams: list[Stream] = [
+        (topic, INT32, [(t, ros.integer(INT32, k)) for k, t in enumerate(stamps)])
+        for topic in ("/left_ticks", "/right_ticks")
+    ]
+    path = kit.write("zbad", "sqlite3", streams, ros, compression="message")
+    (db3,) = path.glob("*.db3")
+    with closing(sqlite3.connect(db3)) as con:
+        con.execute("UPDATE messages SET data = x'28b52ffd00deadbeef' WHERE id = 50")
+        con.commit()
+    with pytest.raises(LogFormatError, match=r"zbad: topic /(left|right)_ticks: .*damaged"):
+        read_log(path)
 
 
 def damaged(kit: Kit, fmt: str, how: str) -> Path:
