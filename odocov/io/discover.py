@@ -87,6 +87,18 @@ def _mode(path: Path) -> int | None:
         raise
 
 
+def missing(path: Path) -> str:
+    """Why a path that does not exist (``os.stat`` fails) is no log, in a sentence."""
+    try:
+        os.stat(path)
+    except OSError as err:
+        if err.errno == errno.ELOOP:
+            return f"{path}: a loop of symbolic links, not a log"
+    if os.path.islink(path):
+        return f"{path}: a symbolic link to nothing ({os.readlink(path)} does not exist)"
+    return f"{path}: no such file or directory"
+
+
 def _special(mode: int) -> str | None:
     """What a path of this ``st_mode`` is when neither a regular file nor a directory."""
     return None if stat.S_ISDIR(mode) else file_kind(mode)
@@ -163,7 +175,7 @@ def detect_kind(path: str | Path) -> LogKind:
     p = Path(path)
     mode = _mode(p)
     if mode is None:
-        raise LogFormatError(f"{p}: no such file or directory")
+        raise LogFormatError(missing(p))
     special = _special(mode)
     if special is not None:
         raise LogFormatError(
@@ -269,7 +281,7 @@ def find_logs(paths: Sequence[Path]) -> list[Path | MissingLog]:
 
     for path in paths:
         if not path.exists():
-            found.append(MissingLog(path, f"{path}: no such file or directory"))
+            found.append(MissingLog(path, missing(path)))
         elif path.is_dir() and log_kind(path) is None:
             top = path.resolve()
             inside = list(_search(path, top, {top}))

@@ -191,6 +191,23 @@ def _write_atomically(path: Path, target: Path, payload: bytes) -> None:
         raise
 
 
+def _resolved(path: Path) -> Path:
+    """The real path of an output; a loop of symbolic links is refused."""
+    try:
+        return path.resolve()
+    except (RuntimeError, OSError) as err:  # RuntimeError: a loop, before Python 3.13
+        raise OutputError(f"{path}: is a loop of symbolic links, not a place to write") from err
+
+
+def _input_real(path: Path) -> Path:
+    """The real path of an input, or where it is named for one that cannot be resolved (a
+    loop of links: no output can be it; its reader says what is wrong with it)."""
+    try:
+        return path.resolve()
+    except (RuntimeError, OSError):
+        return Path(os.path.abspath(path))
+
+
 class _Checker:
     """The rules of :func:`plan_outputs`, applied one output at a time."""
 
@@ -203,7 +220,7 @@ class _Checker:
     def inputs(self) -> list[tuple[Path, Path]]:
         """(as given, resolved) of each input: resolved once an output is checked (a
         verify of 1000 logs without outputs resolves none of them)."""
-        return [(p, p.resolve()) for p in self._given]
+        return [(p, _input_real(p)) for p in self._given]
 
     @functools.cached_property
     def input_ids(self) -> set[tuple[int, int]]:
@@ -252,7 +269,7 @@ class _Checker:
                 return
 
     def file(self, path: Path) -> Path:
-        real = path.resolve()
+        real = _resolved(path)
         self.not_an_input(path, real)
         self.once(path, real)
         self.creatable(path, real)
@@ -267,7 +284,7 @@ class _Checker:
         return real
 
     def directory(self, path: Path) -> Path:
-        real = path.resolve()
+        real = _resolved(path)
         self.not_an_input(path, real)
         self.creatable(path, real)
         if real.exists() and not real.is_dir():

@@ -250,6 +250,22 @@ def test_links_do_not_hide_an_input(work: Path, tmp_path: Path) -> None:
     assert "lies inside the input" in error_lines(result)[0]
 
 
+@pytest.mark.parametrize("command", ["replay", "verify"])
+def test_a_loop_of_links_is_one_line_as_a_log_or_an_output(
+    work: Path, tmp_path: Path, command: str
+) -> None:
+    (tmp_path / "a").symlink_to(tmp_path / "b")
+    (tmp_path / "b").symlink_to(tmp_path / "a")
+    for log, out in (
+        (tmp_path / "a", tmp_path / "r.json"),
+        (work / "logs" / "run_000", tmp_path / "a"),
+    ):
+        result = run(command, log, "--params", work / "robot.toml", "--json", out)
+        assert result.exit_code == 2
+        (line,) = error_lines(result)
+        assert "loop of symbolic links" in line and "internal error" not in line, line
+
+
 # --- colliding outputs: found before the work --------------------------------------------------
 
 

@@ -116,6 +116,19 @@ def test_nonexistent_path(tmp_path: Path) -> None:
     assert refusal(path) == f"{path}: no such file or directory"
 
 
+def test_a_link_loop_or_a_link_to_nothing_says_so(tmp_path: Path) -> None:
+    (tmp_path / "a").symlink_to(tmp_path / "b")
+    (tmp_path / "b").symlink_to(tmp_path / "a")
+    (tmp_path / "gone").symlink_to(tmp_path / "never")
+    assert refusal(tmp_path / "a") == f"{tmp_path / 'a'}: a loop of symbolic links, not a log"
+    assert refusal(tmp_path / "gone") == (
+        f"{tmp_path / 'gone'}: a symbolic link to nothing ({tmp_path / 'never'} does not exist)"
+    )
+    assert find_logs([tmp_path / "a"]) == [
+        MissingLog(tmp_path / "a", f"{tmp_path / 'a'}: a loop of symbolic links, not a log")
+    ]
+
+
 def test_empty_directory(tmp_path: Path) -> None:
     assert refusal(tmp_path) == (
         f"{tmp_path}: not a log directory (expected encoders.csv + fixes.csv, or a ROS 2"

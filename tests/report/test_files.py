@@ -218,6 +218,19 @@ def test_an_input_behind_a_symlink_or_a_hard_link_is_found(log: Path, tmp_path: 
         )
 
 
+def test_a_loop_of_links_is_no_output_and_no_trouble_as_an_input(tmp_path: Path) -> None:
+    (tmp_path / "a").symlink_to(tmp_path / "b")
+    (tmp_path / "b").symlink_to(tmp_path / "a")
+    assert refused(inputs=[], files=[tmp_path / "a"]) == (
+        f"{tmp_path / 'a'}: is a loop of symbolic links, not a place to write"
+    )
+    assert "loop of symbolic links" in refused(inputs=[], files=[tmp_path / "a" / "x.json"])
+    # As an input (its reader refuses it): the outputs are checked all the same.
+    plan_outputs(inputs=[tmp_path / "a"], files=[tmp_path / "v.json"])
+    (tmp_path / "old.json").write_text("{}", encoding="utf-8")
+    assert "exists already" in refused(inputs=[tmp_path / "a"], files=[tmp_path / "old.json"])
+
+
 def test_outputs_beside_inputs_are_fine(log: Path, tmp_path: Path) -> None:
     plan = plan_outputs(
         inputs=[log, tmp_path / "robot.toml"],
