@@ -27,6 +27,9 @@ generation fast, the containers are written by rosbags' own writers.
     python benchmarks/bench_readers.py                 # 300 000 messages
     python benchmarks/bench_readers.py --messages 1000000 --raw --write
     python benchmarks/bench_readers.py --messages 10000000 --no-baseline --dir /var/tmp/bags
+    python benchmarks/bench_readers.py --messages 1000000 --no-baseline \
+        --formats sqlite3,sqlite3-message,sqlite3-file \
+        --json benchmarks/results/readers_compressed.json
 
 ``--raw`` also times reading the raw messages of the .mcap file alone: through
 AnyReader, through the ``mcap`` library, and through odocov's fast path.
@@ -61,6 +64,9 @@ ROBOT_TOML = Path(__file__).resolve().parents[1] / "sample_logs" / "robot.toml"
 N0 = load_params(ROBOT_TOML).counts_per_revolution
 T0_NS = 1_700_000_000_000_000_000
 FORMATS = ("mcap", "sqlite3", "ros1")
+#: Further formats (``--formats``): a sqlite3 bag with rosbag2's zstd compression of
+#: each message or of the whole file (a bag directory rosbags' directory reader opens).
+COMPRESSED = {"sqlite3-message": "MESSAGE", "sqlite3-file": "FILE"}
 
 
 # -- generation --------------------------------------------------------------------
@@ -145,6 +151,7 @@ def fix_bytes(store: Any, ros1: bool, t_ns: int, x: float, y: float) -> bytes:
 def write_logs(root: Path, n: int, rate_hz: float, formats: tuple[str, ...]) -> dict[str, Path]:
     from rosbags.rosbag1 import Writer as Writer1
     from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
     from rosbags.typesys import Stores, get_typestore
 
     t_ns = T0_NS + np.round(np.arange(n) * 1e9 / rate_hz).astype(np.int64)
@@ -172,7 +179,10 @@ def write_logs(root: Path, n: int, rate_hz: float, formats: tuple[str, ...]) -> 
         else:
             plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
             bagdir = root / f"run_{fmt}"
-            with Writer(bagdir, version=9, storage_plugin=plugin) as w2:
+            w2 = Writer(bagdir, version=9, storage_plugin=plugin)
+            if fmt in COMPRESSED:  # rosbag2's zstd compression of each message or the file
+                w2.set_compression(CompressionMode[COMPRESSED[fmt]], CompressionFormat.ZSTD)
+            with w2:
                 cj = w2.add_connection(JOINT_TOPIC, "sensor_msgs/msg/JointState", typestore=store)
                 cf = w2.add_connection(
                     FIX_TOPIC, "geometry_msgs/msg/PoseWithCovarianceStamped", typestore=store
@@ -360,7 +370,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--messages", type=int, default=300_000, help="JointState messages")
     parser.add_argument("--rate", type=float, default=1000.0, help="message rate [Hz]")
-    parser.add_argument("--formats", default=",".join(FORMATS), help="mcap,sqlite3,ros1")
+    parser.add_argument(
+        "--formats", default=",".join(FORMATS),
+        help="mcap,sqlite3,ros1 (default), sqlite3-message, sqlite3-file",
+    )  # fmt: skip
     parser.add_argument("--repeat", type=int, default=5, help="runs of each kind (median)")
     parser.add_argument("--no-baseline", action="store_true", help="skip the rosbags script")
     parser.add_argument("--raw", action="store_true", help="also time raw .mcap reading")
