@@ -54,6 +54,38 @@ def test_a_utf16_database_is_read_row_by_row(kit: Kit) -> None:
     assert (samples(read_log(copy)).left == samples(log).left).all()
 
 
+@pytest.mark.parametrize("indexed", [True, False])
+def test_a_topics_time_range_is_its_first_and_last_stamp_in_any_row_order(
+    tmp_path: Path, indexed: bool
+) -> None:
+    """The ends of the timestamp index (or, without it, a scan): rows written out of time
+    order, a sparse topic met only well inside the table, a topic of one message."""
+    rng = np.random.default_rng(9)
+    stamps = rng.permutation(5000) * 1000 + 17  # rows out of time order
+    topic = np.where(np.arange(5000) % 97 == 5, 2, 1)
+    topic[(stamps > 2_000_000) & (stamps < 2_003_000)] = 3  # a few rows mid-table in time
+    db3 = handmade(
+        tmp_path / "run.db3", 4, True, list(zip(topic.tolist(), stamps.tolist(), strict=True))
+    )
+    with closing(sqlite3.connect(db3)) as db:
+        db.execute("INSERT INTO messages(topic_id, timestamp, data) VALUES (4, 123456789, x'00')")
+        if not indexed:
+            db.execute("DROP INDEX timestamp_idx")
+        db.commit()
+    reader = CountingSqlite3Reader(db3)
+    reader.open()
+    try:
+        for k in (1, 2, 3, 4):
+            conns = [c for c in reader.connections if c.topic == f"/topic_{k}"]
+            expected = (123456789, 123456789)
+            if k < 4:
+                mine = stamps[topic == k]
+                expected = (int(mine.min()), int(mine.max()))
+            assert Sqlite3Storage().time_range(db3, reader, conns) == expected
+    finally:
+        reader.close()
+
+
 # --- opening: odocov's counting queries give what rosbags' own reader gives ---------------
 
 REAL_DB3 = sorted((Path(__file__).resolve().parents[2] / "data").rglob("*.db3"))
