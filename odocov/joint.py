@@ -43,6 +43,7 @@ semi-definite however many fixes a run has.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -247,7 +248,7 @@ class Woodbury:
     its runs along axis 0.
 
     Attributes:
-        v_inv: per group (G, n, n) V_i^-1.
+        v: per group (G, n, n) V_i (:attr:`v_inv` is made from them when asked for).
         v_inv_r: per group (G, n) V_i^-1 r_i.
         u: per group (G, n, q) V_i^-1 A_i L.
         k: (q, q) K = I + L^T A^T V^-1 A L.
@@ -256,13 +257,23 @@ class Woodbury:
         logdet_v: sum_i log det V_i.
     """
 
-    v_inv: tuple[FloatArray, ...]
+    v: tuple[FloatArray, ...]
     v_inv_r: tuple[FloatArray, ...]
     u: tuple[FloatArray, ...]
     k: FloatArray
     c: FloatArray
     quad: float
     logdet_v: float
+
+    @functools.cached_property
+    def v_inv(self) -> tuple[FloatArray, ...]:
+        """Per group (G, n, n) V_i^-1, made on first use (only the score needs them; the
+        log-likelihood and d2 take V_i^-1 r_i and V_i^-1 A_i L from one solve)."""
+        inverses: list[FloatArray] = []
+        for v in self.v:
+            inv = np.linalg.inv(v)
+            inverses.append(np.asarray(0.5 * (inv + np.swapaxes(inv, 1, 2))))  # as V_i is
+        return tuple(inverses)
 
     @property
     def d2(self) -> float:
@@ -320,26 +331,26 @@ def woodbury(
     c = np.zeros(q)
     quad = 0.0
     logdet_v = 0.0
-    v_invs, v_inv_rs, us = [], [], []
+    vs: list[FloatArray] = []
+    v_inv_rs: list[FloatArray] = []
+    us: list[FloatArray] = []
     for r, sens, v in groups:
         try:
-            chol = np.linalg.cholesky(v)
+            chol = np.linalg.cholesky(v)  # V_i positive definite, and its log det
         except np.linalg.LinAlgError:
             return None
-        n = v.shape[1]
-        l_inv = np.linalg.solve(chol, np.broadcast_to(np.eye(n), v.shape))
-        v_inv = np.swapaxes(l_inv, 1, 2) @ l_inv
-        v_inv_r = np.einsum("gij,gj->gi", v_inv, r)
         a = sens @ root  # (G, n, q)
-        u = v_inv @ a
+        # V_i^-1 [r_i, A_i L] in one solve (2/3 n^3 a run), not V_i^-1 first (4 n^3).
+        solved = np.linalg.solve(v, np.concatenate((r[:, :, None], a), axis=2))
+        v_inv_r, u = np.asarray(solved[:, :, 0]), np.asarray(solved[:, :, 1:])
         k += np.einsum("gni,gnj->ij", a, u)
         c += np.einsum("gni,gn->i", u, r)
         quad += float(np.einsum("gi,gi->", r, v_inv_r))
         logdet_v += 2.0 * float(np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2))))
-        v_invs.append(v_inv)
+        vs.append(v)
         v_inv_rs.append(v_inv_r)
         us.append(u)
-    return Woodbury(tuple(v_invs), tuple(v_inv_rs), tuple(us), 0.5 * (k + k.T), c, quad, logdet_v)
+    return Woodbury(tuple(vs), tuple(v_inv_rs), tuple(us), 0.5 * (k + k.T), c, quad, logdet_v)
 
 
 def batches(blocks: Sequence[RunBlock]) -> list[tuple[FloatArray, FloatArray, FloatArray]]:

@@ -166,6 +166,17 @@ def test_woodbury_equals_the_dense_stacked_matrix(rank: int) -> None:
     w = woodbury(batches(blocks), cov_root(cov))
     assert w is not None
     assert w.logdet == pytest.approx(_dense(blocks, cov)[1], rel=1e-10)
+    # The pieces of each run against its own block; V_i^-1 made only when asked for.
+    assert "v_inv" not in vars(w)
+    groups = batches(blocks)
+    for (r, sens, v), v_inv, v_inv_r, u in zip(groups, w.v_inv, w.v_inv_r, w.u, strict=True):
+        np.testing.assert_allclose(v_inv, np.linalg.inv(v), rtol=1e-9, atol=1e-12)
+        np.testing.assert_array_equal(v_inv, np.swapaxes(v_inv, 1, 2))
+        np.testing.assert_allclose(v_inv_r, np.linalg.solve(v, r[..., None])[..., 0], rtol=1e-9)
+        np.testing.assert_allclose(
+            u, np.linalg.inv(v) @ sens @ cov_root(cov), rtol=1e-8, atol=1e-12
+        )
+    assert w.v_inv is w.v_inv  # made once
 
 
 def test_sigma_loadings_take_the_place_of_the_first_order_shared_part() -> None:
