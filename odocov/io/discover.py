@@ -95,7 +95,10 @@ def missing(path: Path) -> str:
         if err.errno == errno.ELOOP:
             return f"{path}: a loop of symbolic links, not a log"
     if os.path.islink(path):
-        return f"{path}: a symbolic link to nothing ({os.readlink(path)} does not exist)"
+        try:
+            return f"{path}: a symbolic link to nothing ({os.readlink(path)} does not exist)"
+        except OSError:  # gone meanwhile
+            pass
     return f"{path}: no such file or directory"
 
 
