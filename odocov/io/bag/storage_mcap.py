@@ -73,12 +73,17 @@ class McapStorage:
 def _time_range(handle: Any, chunks: list[tuple[Any, list[int]]]) -> tuple[int, int] | None:
     """(first, last) stamp of the channels in ``chunks`` (chunk index, channel ids)."""
     honest = True
+    read: dict[int, npt.NDArray[np.uint64]] = {}  # by chunk offset: each index read once
 
     def stamps(index: Any, here: list[int]) -> npt.NDArray[np.uint64]:
         nonlocal honest
+        at = int(index.chunk_start_offset)
+        if at in read:
+            return read[at]
         found = np.concatenate(
             [_read_message_index(handle, index.message_index_offsets[c], c)[:, 0] for c in here]
         )
+        read[at] = found
         if found.size and not (
             int(index.message_start_time) <= int(found.min())
             and int(found.max()) <= int(index.message_end_time)
