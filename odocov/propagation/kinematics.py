@@ -617,15 +617,14 @@ def _relative_moves(
         column = np.searchsorted(kept, inside)  # each kept step's column of the sums
         sums = [_upto(part, kept) for part in (dx, dy)]
         x, y = sums[0][:, -1:], sums[1][:, -1:]
-        upto = [part[:, column] for part in sums]
+        row0 = np.zeros((1, column.shape[0]))  # row 0 differs from itself by nothing
+        upto = [np.vstack((row0, part[:, column])) for part in sums]
     else:
         # einsum, not matmul: a threaded BLAS costs more to wake than this product takes.
         x = (np.einsum("ij,j->i", along, c0) - np.einsum("ij,j->i", across, s0))[:, None]
         y = (np.einsum("ij,j->i", along, s0) + np.einsum("ij,j->i", across, c0))[:, None]
         upto = []
     zero = np.zeros((1, 1))
-    if upto:
-        upto = [np.vstack((np.zeros((1, part.shape[1])), part)) for part in upto]
     return _Moves(np.vstack((zero, x)), np.vstack((zero, y)), upto)
 
 
