@@ -7,6 +7,12 @@ at the end of the block and at the requested steps. :class:`Block` gives each ki
 with the least work: a cumulative sum where per-step values are needed, a plain sum
 otherwise. The per-step sums run in order from the value before the block, exactly as
 the streaming form adds one step at a time, so both round alike however long the run.
+
+The same code works on a stack of runs (:mod:`odocov.propagation.stacked`): the steps
+are then (L, n) arrays, one row a run (padded at the end with steps of no counts, which
+move nothing), a run's values before the block are (L, 1) columns, and ``want`` holds
+(L, K) indices, one row a run. A run's numbers in a stack are those it has alone, bit for
+bit: every sum is a cumulative sum along its own row.
 """
 
 from __future__ import annotations
@@ -45,36 +51,48 @@ class Block:
 
     Args:
         n: number of steps in the block.
-        want: (K,) indices j in 0..n-1 of the steps after which values are kept.
+        want: (K,) indices j in 0..n-1 of the steps after which values are kept; for a
+            stack of runs (L, K), a row of them for each run.
     """
 
     def __init__(self, n: int, want: npt.NDArray[np.intp]) -> None:
         self.n = n
         self.want = want
 
-    def running(self, start: float, inc: FloatArray) -> tuple[FloatArray, float, FloatArray]:
+    def _at(self, values: FloatArray) -> FloatArray:
+        """``values`` (n,) or (L, n) at the wanted indices of each run."""
+        if values.ndim == 1:
+            return values[self.want]
+        return np.take_along_axis(values, self.want, axis=-1)
+
+    def running(
+        self, start: float | FloatArray, inc: FloatArray
+    ) -> tuple[FloatArray, float | FloatArray, FloatArray]:
         """(value before each step (n,), value after the block, values after the wanted steps).
 
         Summed in order from ``start`` (start + inc_0, then + inc_1, ...), as one step at
         a time does.
         """
-        acc = np.empty(self.n + 1)
-        acc[0] = start
-        acc[1:] = inc
-        np.cumsum(acc, out=acc)
-        return acc[:-1], float(acc[-1]), acc[self.want + 1]
+        acc = np.empty(inc.shape[:-1] + (self.n + 1,))
+        acc[..., :1] = start
+        acc[..., 1:] = inc
+        np.cumsum(acc, axis=-1, out=acc)
+        end = float(acc[-1]) if acc.ndim == 1 else acc[..., -1:]
+        return acc[..., :-1], end, self._at(acc[..., 1:])
 
     def products(
-        self, start: float, terms: list[tuple[float, FloatArray | float, FloatArray | float]]
-    ) -> tuple[float, FloatArray]:
+        self,
+        start: float | FloatArray,
+        terms: list[tuple[float, FloatArray | float, FloatArray | float]],
+    ) -> tuple[float | FloatArray, FloatArray]:
         """Like :meth:`total` for an increment sum_i c_i * u_i * v_i.
 
         Only the end value is wanted most of the time, and then each term is one dot
         product, with no temporary array.
         """
-        if self.want.size:
+        if self.want.size or np.ndim(start):
             return self.total(start, sum(c * u * v for c, u, v in terms))
-        end = start
+        end = float(start)
         for c, u, v in terms:
             if np.ndim(u) == 0 and np.ndim(v) == 0:
                 end += c * float(u) * float(v) * self.n
@@ -88,11 +106,16 @@ class Block:
                 end += c * float(np.einsum("i,i->", u, v))
         return end, np.zeros(0)
 
-    def total(self, start: float, inc: FloatArray | float) -> tuple[float, FloatArray]:
+    def total(
+        self, start: float | FloatArray, inc: FloatArray | float
+    ) -> tuple[float | FloatArray, FloatArray]:
         """(value after the block, values after the wanted steps)."""
         if np.ndim(inc) == 0:
             at = start + float(inc) * (self.want + 1.0)
             return start + float(inc) * self.n, at.astype(np.float64)
+        if np.ndim(start):  # a stack of runs: each row summed in order
+            total = np.cumsum(inc, axis=-1)
+            return start + total[..., -1:], start + self._at(total)
         if self.want.size == 0:
             return start + float(np.sum(inc)), np.zeros(0)
         total = np.cumsum(inc)
@@ -104,12 +127,12 @@ class Reckoning:
     """Where the dead reckoning of a run stands after some steps.
 
     Attributes:
-        heading0: theta_0, the heading at the start of the run [rad].
-        counts: (2,) right and left counts summed since the start (in order).
-        pose: (3,) [x, y, theta].
+        heading0: theta_0, the heading at the start of the run [rad]; (L, 1) for a stack.
+        counts: (2,) right and left counts summed since the start (in order); (2, L, 1).
+        pose: (3,) [x, y, theta]; (3, L, 1).
     """
 
-    heading0: float
+    heading0: float | FloatArray
     counts: FloatArray
     pose: FloatArray
 
@@ -133,6 +156,9 @@ class BlockGeometry:
         inc: the steps' increments Phi_k (direction, length, dx, dy, derivatives).
         end: the reckoning after the block.
         pose_at: (K, 3) poses after the wanted steps.
+
+    For a stack of runs (:class:`Block`) the per-step arrays are (L, n), the values
+    after the block (L, 1) and those after the wanted steps (L, K); ``pose_at`` (L, K, 3).
     """
 
     a_r: FloatArray
@@ -143,8 +169,8 @@ class BlockGeometry:
     dtheta: FloatArray
     turn_r: FloatArray
     turn_l: FloatArray
-    turn_r_end: float
-    turn_l_end: float
+    turn_r_end: float | FloatArray
+    turn_l_end: float | FloatArray
     turn_r_at: FloatArray
     turn_l_at: FloatArray
     heading: FloatArray
@@ -169,17 +195,16 @@ def block_geometry(
     ds = 0.5 * (s_r + s_l)
     dtheta = (s_r - s_l) / b
     # Headings from the counts summed since the start: no rounding grows with the steps.
-    cum_r, cum_r_end, cum_r_at = blk.running(float(reck.counts[0]), n_right)
-    cum_l, cum_l_end, cum_l_at = blk.running(float(reck.counts[1]), n_left)
+    cum_r, cum_r_end, cum_r_at = blk.running(reck.counts[0], n_right)
+    cum_l, cum_l_end, cum_l_at = blk.running(reck.counts[1], n_left)
     turn_r, turn_l = scale * cum_r, scale * cum_l
     turn_r_end, turn_l_end = scale * cum_r_end, scale * cum_l_end
     turn_r_at, turn_l_at = scale * cum_r_at, scale * cum_l_at
     h0 = reck.heading0
     heading = heading_at(h0, rr, rl, b, turn_r, turn_l)
     inc = increment(ds, dtheta, heading, integration)
-    x0, y0 = float(reck.pose[0]), float(reck.pose[1])
-    x_end, x_at = blk.total(x0, inc.dx)
-    y_end, y_at = blk.total(y0, inc.dy)
+    x_end, x_at = blk.total(reck.pose[0], inc.dx)
+    y_end, y_at = blk.total(reck.pose[1], inc.dy)
     h_end = heading_at(h0, rr, rl, b, turn_r_end, turn_l_end)
     h_at = heading_at(h0, rr, rl, b, turn_r_at, turn_l_at)
     end = Reckoning(h0, np.array([cum_r_end, cum_l_end]), np.array([x_end, y_end, h_end]))
@@ -187,5 +212,5 @@ def block_geometry(
         a_r=a_r, a_l=a_l, s_r=s_r, s_l=s_l, ds=ds, dtheta=dtheta,
         turn_r=turn_r, turn_l=turn_l, turn_r_end=turn_r_end, turn_l_end=turn_l_end,
         turn_r_at=turn_r_at, turn_l_at=turn_l_at, heading=heading, inc=inc, end=end,
-        pose_at=np.stack((x_at, y_at, h_at), axis=-1).reshape(-1, 3),
+        pose_at=np.stack((x_at, y_at, h_at), axis=-1).reshape(blk.want.shape + (3,)),
     )  # fmt: skip

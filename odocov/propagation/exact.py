@@ -72,9 +72,13 @@ def exact_chunk(
 
     Returns:
         (state after the block, poses (K, 3), sensitivities (K, 3, 3), random covs (K, 3, 3)).
+
+    A stack of L runs goes through the same code (:mod:`odocov.propagation.stacked`):
+    counts (L, n), ``want`` (L, K), a state whose per-run values are (L, 1) columns
+    (sensitivity and random cov (3, 3, L, 1)); the results are then (L, K, ...).
     """
     b = params.wheelbase_m
-    blk = Block(n_right.shape[0], want)
+    blk = Block(n_right.shape[-1], want)
     geo = block_geometry(blk, state.reckoning, n_right, n_left, params, integration)
     inc = geo.inc
     dx, dy = inc.dx, inc.dy
@@ -88,7 +92,7 @@ def exact_chunk(
         (
             -(geo.heading - h0) / b,
             -(geo.end.pose[2] - h0) / b,
-            -(geo.pose_at[:, 2] - h0) / b,
+            -(geo.pose_at[..., 2] - h0) / b,
         ),
     ]
     # x, y rows: A_{k+1} = A_k + G_k + v_k (heading row of A_k), v_k = [-dy, dx].
@@ -138,15 +142,16 @@ def exact_chunk(
             ]
         ),
     )
-    k = want.shape[0]
-    sens = np.empty((k, 3, 3))
+    sens = np.empty(want.shape + (3, 3))
     for j in range(3):
-        sens[:, 0, j], sens[:, 1, j], sens[:, 2, j] = x_cols[j][1], y_cols[j][1], t_cols[j][2]
-    rand = np.empty((k, 3, 3))
-    rand[:, 0, 0], rand[:, 1, 1], rand[:, 2, 2] = p_xx_at, p_yy_at, p_tt_at
-    rand[:, 0, 1] = rand[:, 1, 0] = p_xy_at
-    rand[:, 0, 2] = rand[:, 2, 0] = p_xt_at
-    rand[:, 1, 2] = rand[:, 2, 1] = p_yt_at
+        sens[..., 0, j], sens[..., 1, j], sens[..., 2, j] = (
+            x_cols[j][1], y_cols[j][1], t_cols[j][2],
+        )  # fmt: skip
+    rand = np.empty(want.shape + (3, 3))
+    rand[..., 0, 0], rand[..., 1, 1], rand[..., 2, 2] = p_xx_at, p_yy_at, p_tt_at
+    rand[..., 0, 1] = rand[..., 1, 0] = p_xy_at
+    rand[..., 0, 2] = rand[..., 2, 0] = p_xt_at
+    rand[..., 1, 2] = rand[..., 2, 1] = p_yt_at
     return end, geo.pose_at, sens, rand
 
 

@@ -57,12 +57,15 @@ __all__ = [
     "Integration",
     "chord_factor",
     "chord_factor_slope",
+    "chord_series_terms",
     "dead_reckon",
     "displacement",
     "endpoints",
     "increment",
     "integrate",
     "model_noise",
+    "row_moves",
+    "series_terms",
     "turn_derivative",
     "wheel_columns",
     "wheel_travel",
@@ -91,20 +94,20 @@ def wheel_travel(n_right: Num, n_left: Num, rr: float, rl: float, n0: float) -> 
 
 
 @overload
-def heading_at(
+def heading_at(  # type: ignore[overload-overlap]  # floats in, a float out; any array: arrays
     heading0: float, rr: float, rl: float, b: float, turn_r: float, turn_l: float
 ) -> float: ...
 @overload
 def heading_at(
-    heading0: float,
+    heading0: float | FloatArray,
     rr: float | FloatArray,
     rl: float | FloatArray,
     b: float | FloatArray,
-    turn_r: FloatArray,
-    turn_l: FloatArray,
+    turn_r: float | FloatArray,
+    turn_l: float | FloatArray,
 ) -> FloatArray: ...
 def heading_at(
-    heading0: float,
+    heading0: float | FloatArray,
     rr: float | FloatArray,
     rl: float | FloatArray,
     b: float | FloatArray,
@@ -114,7 +117,8 @@ def heading_at(
     """theta = theta_0 + (RR aR_cum - RL aL_cum) / b from the cumulative wheel rotations [rad].
 
     One expression for every caller, so the batch and the streaming forms round alike
-    (parameters may be (M, 1) columns of M parameter sets against (n,) rotations).
+    (parameters may be (M, 1) columns of M parameter sets against (n,) rotations, and
+    theta_0 an (L, 1) column of a stack of runs against (L, n) rotations).
     """
     return heading0 + (rr * turn_r - rl * turn_l) / b
 
@@ -133,11 +137,8 @@ _F_RATIOS = (6.0, 20.0, 42.0, 72.0, 110.0, 156.0, 210.0)
 _DF_RATIOS = (10.0, 28.0, 54.0, 88.0, 130.0, 180.0, 238.0)
 
 
-def _series(u: Num, ratios: tuple[float, ...]) -> Num:
-    """1 - v/r_0 (1 - v/r_1 (1 - ...)), v = u^2, by Horner's rule, with only as many terms
-    as the largest |u| below _SERIES_BELOW needs (two at a typical 1e-3 rad)."""
-    v = u * u
-    largest = float(np.max(v)) if isinstance(v, np.ndarray) and v.size else float(v)
+def series_terms(largest: float, ratios: tuple[float, ...]) -> int:
+    """The terms :func:`_series` takes when the largest u^2 of its argument is ``largest``."""
     largest = min(largest, _SERIES_BELOW * _SERIES_BELOW)
     terms, size = 0, 1.0
     while terms < len(ratios):
@@ -145,6 +146,22 @@ def _series(u: Num, ratios: tuple[float, ...]) -> Num:
         if size < _SERIES_TOLERANCE:
             break
         terms += 1
+    return terms
+
+
+def chord_series_terms(largest: float) -> tuple[int, int]:
+    """The terms of the series of :func:`chord_factor` and :func:`chord_factor_slope` for
+    an array of half heading changes u whose largest u^2 is ``largest``: arrays whose
+    terms agree round alike, wherever they are stacked."""
+    return series_terms(largest, _F_RATIOS), series_terms(largest, _DF_RATIOS)
+
+
+def _series(u: Num, ratios: tuple[float, ...]) -> Num:
+    """1 - v/r_0 (1 - v/r_1 (1 - ...)), v = u^2, by Horner's rule, with only as many terms
+    as the largest |u| below _SERIES_BELOW needs (two at a typical 1e-3 rad)."""
+    v = u * u
+    largest = float(np.max(v)) if isinstance(v, np.ndarray) and v.size else float(v)
+    terms = series_terms(largest, ratios)
     acc = 1.0 - v / ratios[terms - 1] if terms else v * 0.0 + 1.0
     for r in reversed(ratios[: terms - 1]):
         acc = 1.0 - v / r * acc
@@ -471,13 +488,10 @@ class BlockReckoning:
         Depends on its arguments only (it runs on a worker thread on a long run)."""
         if self.relative and self.rr.shape[0] > 1 and nr.shape[0] >= ANCHORED_FROM_STEPS:
             return _relative_moves(self, nr, nl, cum_r, cum_l, steps)
-        scale, rr, rl, b = self.scale, self.rr, self.rl, self.b
-        a_r, a_l = scale * nr, scale * nl
-        heading = heading_at(self.h0, rr, rl, b, scale * cum_r[:-1], scale * cum_l[:-1])
-        s_r, s_l = rr * a_r, rl * a_l
-        dx, dy = displacement(0.5 * (s_r + s_l), (s_r - s_l) / b, heading, self.integration)
-        if self.relative:
-            dx, dy = dx - dx[0], dy - dy[0]
+        dx, dy = row_moves(
+            (self.rr, self.rl, self.b), self.scale, self.h0, nr, nl, cum_r, cum_l,
+            self.integration, relative=self.relative,
+        )  # fmt: skip
         inside = steps[steps >= 0]
         upto = [np.cumsum(inc, axis=1)[:, inside] for inc in (dx, dy)] if steps.size else []
         return _Moves(dx.sum(axis=1, keepdims=True), dy.sum(axis=1, keepdims=True), upto)
@@ -499,6 +513,43 @@ class BlockReckoning:
             self._keep_poses(keep, xy, cum_r, cum_l)
         self._xy[0] += moves.x
         self._xy[1] += moves.y
+
+
+def row_moves(
+    rows: tuple[FloatArray, FloatArray, FloatArray],
+    scale: float,
+    heading0: float | FloatArray,
+    nr: FloatArray,
+    nl: FloatArray,
+    cum_r: FloatArray,
+    cum_l: FloatArray,
+    integration: Integration,
+    *,
+    relative: bool,
+) -> tuple[FloatArray, FloatArray]:
+    """The moves [dx, dy] of each parameter set and step, a cosine and sine each.
+
+    Args:
+        rows: RR, RL, b of the parameter sets, (R, 1) columns; (R, 1, 1) for a stack of
+            runs (:mod:`odocov.propagation.stacked`).
+        scale: 2 pi / n0.
+        heading0: theta_0; (L, 1) for a stack.
+        nr, nl: (n,) counts of the steps; (L, n) for a stack.
+        cum_r, cum_l: (n + 1,) counts summed before each step and after the last; (L, n + 1).
+        integration: the scheme of each step.
+        relative: the differences of rows 1.. from row 0 (row 0 then moves by nothing).
+
+    Returns:
+        dx, dy: (R, n) or (R, L, n).
+    """
+    rr, rl, b = rows
+    a_r, a_l = scale * nr, scale * nl
+    heading = heading_at(heading0, rr, rl, b, scale * cum_r[..., :-1], scale * cum_l[..., :-1])
+    s_r, s_l = rr * a_r, rl * a_l
+    dx, dy = displacement(0.5 * (s_r + s_l), (s_r - s_l) / b, heading, integration)
+    if relative:
+        dx, dy = dx - dx[0], dy - dy[0]
+    return dx, dy
 
 
 #: Taylor coefficients, in v = x^2, of sin(x)/x and of (1 - cos x) / x^2.
