@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,6 +64,7 @@ from odocov.propagation.kinematics import (
 from odocov.stats import chi2_quantile
 
 FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
 
 __all__ = [
     "COVERAGE_TOLERANCE",
@@ -74,7 +76,9 @@ __all__ = [
     "SigmaPropagator",
     "SigmaReckoning",
     "check_linearisation",
+    "check_linearisations",
     "ellipse_coverage",
+    "ellipse_coverages",
     "sigma_moments",
     "sigma_points",
     "symmetric_root",
@@ -320,22 +324,27 @@ def _normal_cdf(z: FloatArray) -> FloatArray:
     """Phi(z) = erfc(-z / sqrt 2) / 2, point by point (numpy has no erfc; scipy's costs
     0.4 s to import for a few hundred values)."""
     flat = (z.reshape(-1) * -math.sqrt(0.5)).tolist()
-    return 0.5 * np.fromiter(map(math.erfc, flat), np.float64, len(flat))
+    return 0.5 * np.fromiter(map(math.erfc, flat), np.float64, len(flat)).reshape(z.shape)
 
 
-def _between(half_width: FloatArray, centre: float, sd: float) -> FloatArray:
-    """P(|w| <= half_width) for w ~ N(centre, sd^2)."""
-    if sd == 0.0:
-        return (abs(centre) <= half_width).astype(np.float64)
-    return _normal_cdf((half_width - centre) / sd) - _normal_cdf((-half_width - centre) / sd)
+def _between(half_width: FloatArray, centre: FloatArray, sd: FloatArray) -> FloatArray:
+    """P(|w| <= half_width) for w ~ N(centre, sd^2) (centre and sd broadcast against
+    half_width; where sd is 0, whether the centre is within)."""
+    spread = sd > 0.0
+    safe = np.where(spread, sd, 1.0)
+    inside = _normal_cdf((half_width - centre) / safe) - _normal_cdf((-half_width - centre) / safe)
+    return np.where(spread, inside, (np.abs(centre) <= half_width).astype(np.float64))
 
 
-def _gauss(w: FloatArray, centre: float, sd: float) -> FloatArray:
+def _gauss(w: FloatArray, centre: FloatArray, sd: FloatArray) -> FloatArray:
     return np.asarray(np.exp(-0.5 * ((w - centre) / sd) ** 2) / (sd * math.sqrt(2.0 * math.pi)))
 
 
 def _gauss_2d(
-    w1: FloatArray, w2: FloatArray, c: tuple[float, float], sd: tuple[float, float]
+    w1: FloatArray,
+    w2: FloatArray,
+    c: tuple[FloatArray, FloatArray],
+    sd: tuple[FloatArray, FloatArray],
 ) -> FloatArray:
     """The density of two independent normals N(c_i, sd_i^2) at (w1, w2), with one exp."""
     u1, u2 = (w1 - c[0]) / sd[0], (w2 - c[1]) / sd[1]
@@ -382,37 +391,77 @@ def ellipse_coverage(
         The probability, or NaN when E is not positive definite or a number is not finite
         (an overflowed propagation is reported by the caller's own finiteness check).
     """
-    inputs = [np.asarray(a, dtype=np.float64) for a in (ellipse_cov, mean, cov)]
-    if not np.isfinite(np.concatenate([a.reshape(-1) for a in inputs])).all():
-        return math.nan
+    one = [np.asarray(a, dtype=np.float64)[None] for a in (ellipse_cov, mean, cov)]
+    return float(ellipse_coverages(one[0], one[1], one[2], limit)[0])
+
+
+def _cholesky(matrices: FloatArray) -> tuple[FloatArray, BoolArray]:
+    """Cholesky factors of a stack of matrices, and which have one (the others: NaN)."""
     try:
-        chol = np.linalg.cholesky(inputs[0])
+        factors = np.asarray(np.linalg.cholesky(matrices), dtype=np.float64)
+        return factors, np.ones(matrices.shape[0], dtype=np.bool_)
     except np.linalg.LinAlgError:
-        return math.nan
-    inverse = np.linalg.inv(chol)  # L^-1 of a 2x2 or 3x3 factor: one call, not three solves
-    centre = inverse @ inputs[1]
-    whitened = inverse @ inputs[2] @ inverse.T  # L^-1 S L^-T
-    mu, vectors = np.linalg.eigh(0.5 * (whitened + whitened.T))
-    sd = [math.sqrt(max(float(v), 0.0)) for v in mu]
-    c = [float(v) for v in vectors.T @ centre]
+        factors = np.full(matrices.shape, math.nan)
+        ok = np.zeros(matrices.shape[0], dtype=bool)
+        for i, m in enumerate(matrices):
+            try:
+                factors[i] = np.linalg.cholesky(m)
+                ok[i] = True
+            except np.linalg.LinAlgError:
+                pass
+        return factors, ok
+
+
+def ellipse_coverages(
+    ellipse_cov: FloatArray, mean: FloatArray, cov: FloatArray, limit: float
+) -> FloatArray:
+    """:func:`ellipse_coverage` of a stack: (L, d, d), (L, d), (L, d, d) -> (L,).
+
+    Each is computed as alone (it is :func:`ellipse_coverage` that calls this one)."""
+    e, m, c = (np.asarray(a, dtype=np.float64) for a in (ellipse_cov, mean, cov))
+    dim = e.shape[-1]
+    out = np.full(e.shape[0], math.nan)
+    finite = np.isfinite(e).all(axis=(1, 2)) & np.isfinite(m).all(axis=1)
+    finite &= np.isfinite(c).all(axis=(1, 2))
+    chol, ok = _cholesky(e[finite])
+    rows = np.flatnonzero(finite)[ok]
+    if rows.size == 0:
+        return out
+    inverse = np.linalg.inv(chol[ok])  # L^-1 of 2x2 or 3x3 factors: one call, not solves
+    centre = (inverse @ m[rows][:, :, None])[:, :, 0]
+    whitened = inverse @ c[rows] @ inverse.transpose(0, 2, 1)  # L^-1 S L^-T
+    mu, vectors = np.linalg.eigh(0.5 * (whitened + whitened.transpose(0, 2, 1)))
+    sd = np.sqrt(np.maximum(mu, 0.0))
+    cc = (vectors.transpose(0, 2, 1) @ centre[:, :, None])[:, :, 0]
     r = math.sqrt(limit)
-    if sd[-1] == 0.0:  # no spread at all: the centre is inside or not
-        return float(sum(v * v for v in c) <= limit)
-    if len(sd) == 2:
-        lo, hi = max(-r, c[1] - _TAIL_SD * sd[1]), min(r, c[1] + _TAIL_SD * sd[1])
-        if lo >= hi:
-            return 0.0
-        t_lo, t_hi = math.asin(lo / r), math.asin(hi / r)
-        t = 0.5 * (t_hi + t_lo) + 0.5 * (t_hi - t_lo) * _GL_NODES
+    value = np.empty(rows.shape[0])
+    still = sd[:, -1] == 0.0  # no spread at all: the centre is inside or not
+    value[still] = ((cc[still] ** 2).sum(axis=1) <= limit).astype(np.float64)
+    spread = ~still
+    sd, cc = sd[spread], cc[spread]
+    if dim == 2:
+        lo = np.maximum(-r, cc[:, 1] - _TAIL_SD * sd[:, 1])
+        hi = np.minimum(r, cc[:, 1] + _TAIL_SD * sd[:, 1])
+        t_lo, t_hi = np.arcsin(np.clip(lo / r, -1.0, 1.0)), np.arcsin(np.clip(hi / r, -1.0, 1.0))
+        t = (0.5 * (t_hi + t_lo))[:, None] + (0.5 * (t_hi - t_lo))[:, None] * _GL_NODES
         w, half_width = r * np.sin(t), r * np.cos(t)
-        integrand = _gauss(w, c[1], sd[1]) * _between(half_width, c[0], sd[0]) * half_width
-        return float(0.5 * (t_hi - t_lo) * np.sum(_GL_WEIGHTS * integrand))
-    rho, half_width, w1, w2 = _disc(r)
-    sd_mid = max(sd[1], 1e-3 * sd[2])  # a flat distribution, as a very thin one
-    density = _gauss_2d(w1, w2, (c[1], c[2]), (sd_mid, sd[2]))
-    ring = density.sum(axis=1) * (2.0 * math.pi / _TURNS)  # integral over phi at each rho
-    integrand = ring * _between(half_width, c[0], sd[0]) * rho * half_width
-    return float(0.25 * math.pi * np.sum(_GL_WEIGHTS * integrand))
+        integrand = _gauss(w, cc[:, 1:2], sd[:, 1:2])
+        integrand *= _between(half_width, cc[:, 0:1], sd[:, 0:1])
+        integrand *= half_width
+        inner = 0.5 * (t_hi - t_lo) * np.sum(_GL_WEIGHTS * integrand, axis=1)
+        value[spread] = np.where(lo >= hi, 0.0, inner)
+    else:
+        rho, half_width, w1, w2 = _disc(r)
+        sd_mid = np.maximum(sd[:, 1], 1e-3 * sd[:, 2])  # a flat distribution, as a very thin one
+        density = _gauss_2d(
+            w1, w2, (cc[:, 1, None, None], cc[:, 2, None, None]),
+            (sd_mid[:, None, None], sd[:, 2, None, None]),
+        )  # fmt: skip
+        ring = density.sum(axis=2) * (2.0 * math.pi / _TURNS)  # integral over phi at each rho
+        integrand = ring * _between(half_width, cc[:, 0:1], sd[:, 0:1]) * rho * half_width
+        value[spread] = 0.25 * math.pi * np.sum(_GL_WEIGHTS * integrand, axis=1)
+    out[rows] = value
+    return out
 
 
 @dataclass(frozen=True)
@@ -484,26 +533,44 @@ def check_linearisation(
         report should warn.
     """
     extra = np.zeros((3, 3)) if extra_cov is None else np.asarray(extra_cov, dtype=np.float64)
-    first = np.asarray(pair.first_order_cov, dtype=np.float64) + extra
-    second = np.asarray(pair.sigma_cov, dtype=np.float64) + extra
-    shift = np.array(pair.mean_shift, dtype=np.float64).reshape(3)
-    coverage = ellipse_coverage(
-        first[:2, :2], shift[:2], second[:2, :2], chi2_quantile(confidence, 2)
+    return check_linearisations([pair], extra[None], confidence=confidence)[0]
+
+
+def check_linearisations(
+    pairs: Sequence[Comparison], extra_covs: npt.ArrayLike, *, confidence: float = 0.95
+) -> list[Linearisation]:
+    """:func:`check_linearisation` of many poses at once (``extra_covs``: (L, 3, 3)), each
+    as alone (it is check_linearisation that calls this one)."""
+    extra = np.asarray(extra_covs, dtype=np.float64).reshape(-1, 3, 3)
+    first = np.array([p.first_order_cov for p in pairs], dtype=np.float64).reshape(-1, 3, 3)
+    second = np.array([p.sigma_cov for p in pairs], dtype=np.float64).reshape(-1, 3, 3)
+    first, second = first + extra, second + extra
+    shift = np.array([p.mean_shift for p in pairs], dtype=np.float64).reshape(-1, 3)
+    coverage = ellipse_coverages(
+        first[:, :2, :2], shift[:, :2], second[:, :2, :2], chi2_quantile(confidence, 2)
     )
-    coverage_pose = ellipse_coverage(first, shift, second, chi2_quantile(confidence, 3))
-    try:
-        chol = np.linalg.cholesky(second[:2, :2])
-        whitened = np.linalg.solve(chol, np.linalg.solve(chol, first[:2, :2]).T)
-        ratio = np.sqrt(np.maximum(np.linalg.eigvalsh(0.5 * (whitened + whitened.T)), 0.0))
-    except np.linalg.LinAlgError:
-        ratio = np.full(2, math.nan)
-    ratio.setflags(write=False)
-    shift.setflags(write=False)
-    return Linearisation(
-        confidence=confidence,
-        mean_shift=shift,
-        first_order_coverage=coverage,
-        first_order_coverage_pose=coverage_pose,
-        semi_axis_ratio=ratio,
-        heading_sigma_rad=math.sqrt(max(float(second[2, 2] - extra[2, 2]), 0.0)),
-    )
+    coverage_pose = ellipse_coverages(first, shift, second, chi2_quantile(confidence, 3))
+    ratio = np.full((len(pairs), 2), math.nan)
+    chol, ok = _cholesky(second[:, :2, :2])
+    if np.any(ok):
+        inner = np.linalg.solve(chol[ok], first[ok, :2, :2])
+        whitened = np.linalg.solve(chol[ok], inner.transpose(0, 2, 1))
+        values = np.linalg.eigvalsh(0.5 * (whitened + whitened.transpose(0, 2, 1)))
+        ratio[ok] = np.sqrt(np.maximum(values, 0.0))
+    heading = np.sqrt(np.maximum(second[:, 2, 2] - extra[:, 2, 2], 0.0))
+    out = []
+    for i in range(len(pairs)):
+        r, m = ratio[i].copy(), shift[i].copy()
+        r.setflags(write=False)
+        m.setflags(write=False)
+        out.append(
+            Linearisation(
+                confidence=confidence,
+                mean_shift=m,
+                first_order_coverage=float(coverage[i]),
+                first_order_coverage_pose=float(coverage_pose[i]),
+                semi_axis_ratio=r,
+                heading_sigma_rad=float(heading[i]),
+            )
+        )
+    return out

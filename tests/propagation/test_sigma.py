@@ -16,7 +16,9 @@ from odocov.propagation.sigma import (
     Comparison,
     SigmaPropagator,
     check_linearisation,
+    check_linearisations,
     ellipse_coverage,
+    ellipse_coverages,
     sigma_moments,
     sigma_points,
 )
@@ -336,3 +338,51 @@ def test_check_linearisation_flags() -> None:
                                           np.zeros(3)))  # fmt: skip
     assert wide.heading_too_uncertain
     assert wide.heading_sigma_rad == pytest.approx(math.radians(46), rel=1e-12)
+
+
+def test_coverages_of_a_stack_are_those_alone() -> None:
+    """ellipse_coverages and check_linearisations give each pose what it gets alone, bit
+    for bit, with poses that have no answer (a singular or non-finite ellipse, no spread,
+    a shift far outside) among them."""
+    rng = np.random.default_rng(2)
+    for dim, q in ((2, chi2_quantile(0.95, 2)), (3, chi2_quantile(0.95, 3))):
+        es, ms, cs = [], [], []
+        for i in range(60):
+            a = rng.normal(size=(dim, dim))
+            e = a @ a.T + 0.05 * np.eye(dim)
+            b = rng.normal(size=(dim, dim)) * float(rng.choice([0.01, 0.3, 1.0, 3.0]))
+            c = b @ b.T
+            m = rng.normal(size=dim) * float(rng.choice([0.0, 0.3, 2.0, 40.0]))
+            if i % 7 == 1:
+                e = np.zeros((dim, dim))  # not positive definite: NaN
+            if i % 11 == 2:
+                c = np.zeros((dim, dim))  # no spread: inside or not
+            if i % 13 == 3:
+                m[0] = math.nan
+            es.append(e)
+            ms.append(m)
+            cs.append(c)
+        stacked = ellipse_coverages(np.array(es), np.array(ms), np.array(cs), q)
+        alone = [ellipse_coverage(e, m, c, q) for e, m, c in zip(es, ms, cs, strict=True)]
+        assert np.array(alone).tobytes() == stacked.tobytes()
+        assert np.isnan(stacked).sum() == sum(1 for i in range(60) if i % 7 == 1 or i % 13 == 3)
+        assert set(stacked[[i for i in range(60) if i % 11 == 2 and i % 7 != 1]]) <= {0.0, 1.0}
+    pairs, extras = [], []
+    for i in range(30):
+        a, b = rng.normal(size=(3, 3)) * 1e-2, rng.normal(size=(3, 3)) * 1e-2
+        first, second = a @ a.T, b @ b.T
+        if i % 9 == 4:
+            second[:2, :2] = 0.0  # no sigma-point spread in x-y: no axis ratio
+        extra = np.diag(rng.uniform(0.0, 1e-4, 3))
+        if i % 9 == 4:
+            extra[:2, :2] = 0.0
+        pairs.append(Comparison(first, second, rng.normal(size=3) * 1e-2))
+        extras.append(extra)
+    together = check_linearisations(pairs, np.array(extras), confidence=0.9)
+    for pair, extra, got in zip(pairs, extras, together, strict=True):
+        want = check_linearisation(pair, extra_cov=extra, confidence=0.9)
+        for name in ("first_order_coverage", "first_order_coverage_pose", "heading_sigma_rad"):
+            assert np.array(getattr(got, name)).tobytes() == np.array(getattr(want, name)).tobytes()
+        assert got.semi_axis_ratio.tobytes() == want.semi_axis_ratio.tobytes()
+        assert got.mean_shift.tobytes() == want.mean_shift.tobytes()
+    assert np.isnan(together[4].semi_axis_ratio).all()
