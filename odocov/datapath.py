@@ -32,12 +32,13 @@ from odocov.propagation import (
     SigmaReckoning,
 )
 from odocov.propagation.sigma import Comparison
+from odocov.propagation.stacked import MAX_STEPS, StackedRun
 from odocov.wheels import count_blocks
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.intp]
 
-__all__ = ["Kept", "propagate_log"]
+__all__ = ["Kept", "ShortRun", "propagate_log", "read_short"]
 
 
 @dataclass(frozen=True)
@@ -136,6 +137,87 @@ class _Keeper:
         return np.array([steps], dtype=np.intp)
 
 
+class _Reading:
+    """One reading of a log's wheel data from the start: the samples' check, the step
+    grid and the poses to keep, block by block (what every propagation of it shares)."""
+
+    def __init__(
+        self,
+        wheels: WheelData | WheelStream,
+        params: RobotParams,
+        integration: Integration,
+        t_start: float,
+        at_times: FloatArray,
+        track_every: int | None,
+        check_time: float | None,
+        keep_range: tuple[int, int] | None,
+        watch: Callable[[SampleBlock], None] | None,
+    ) -> None:
+        unit = wheels.unit if isinstance(wheels, WheelStream) else wheel_unit(wheels)
+        self.check = TravelCheck(unit, wheels.origin, params)
+        self.wheels, self.params, self.integration = wheels, params, integration
+        self.watch = watch
+        try:
+            self.grid = StepGrid(wheels.t_first_s, wheels.t_last_s, t_start, at_times)
+        except LogFormatError:  # the samples are checked first, as they always were
+            for block in self._again():
+                self.check.add(block)
+            self.check.finish(self._again)
+            raise
+        self.keeper = _Keeper(track_every, keep_range, check_time)
+        self.track_every = track_every
+        self.last_t, self.last_counts = t_start, np.full(2, np.nan)
+
+    def _again(self) -> Iterator[SampleBlock]:
+        return count_blocks(self.wheels, self.params, integration=self.integration)
+
+    def blocks(self) -> Iterator[tuple[StepBlock, IndexArray, list[int]]]:
+        """For each block from the one that reaches the start: its steps, the poses
+        among them to keep, and the check's pose if it is one of them. The samples are
+        checked as they go, and once more as a whole at the end."""
+        for block in self._again():
+            self.check.add(block)
+            if self.watch is not None:
+                self.watch(block)
+            steps = self.grid.add(block)
+            if not self.grid.started:
+                continue
+            keep, checked = self.keeper.among(steps, self.grid.t0)
+            check_step = self.keeper.check_step
+            yield steps, keep, [check_step] if checked and check_step is not None else []
+            if len(steps):
+                self.last_t = float(steps.t_s[-1])
+                self.last_counts = np.array([steps.n_right[-1], steps.n_left[-1]])
+        self.check.finish(self._again)
+
+    def end(self) -> IndexArray:
+        """The last pose to keep, unless it was kept already (after :meth:`blocks`)."""
+        return self.keeper.end(self.grid.steps, self.last_t, self.last_counts)
+
+    @property
+    def check_step(self) -> int:
+        """The k of the linearisation check (after :meth:`blocks`)."""
+        n = self.grid.steps
+        return n if self.keeper.check_step is None else self.keeper.check_step
+
+    def kept(self, prop: Propagation, check: Comparison) -> Kept:
+        """The replay's result, from the propagation at the kept poses."""
+        n = self.grid.steps
+        track = None
+        if self.track_every is not None:
+            track = unique_indices(np.append(np.arange(0, n + 1, self.track_every), n))
+        return Kept(
+            steps=n,
+            prop=prop,
+            t_s=np.concatenate(self.keeper.t),
+            counts=np.concatenate(self.keeper.counts),
+            marks=self.grid.marks,
+            track=track,
+            check_step=self.check_step,
+            check=check,
+        )
+
+
 def propagate_log(
     wheels: WheelData | WheelStream,
     params: RobotParams,
@@ -175,50 +257,26 @@ def propagate_log(
         LogFormatError: the start or a wanted time lies outside the encoder log, or a
             step no wheel can make (without the log's name: the caller adds it).
     """
-    unit = wheels.unit if isinstance(wheels, WheelStream) else wheel_unit(wheels)
-    check = TravelCheck(unit, wheels.origin, params)
-
-    def again() -> Iterator[SampleBlock]:
-        return count_blocks(wheels, params, integration=integration)
-
-    try:
-        grid = StepGrid(wheels.t_first_s, wheels.t_last_s, t_start, at_times)
-    except LogFormatError:  # the samples are checked first, as they always were
-        for block in again():
-            check.add(block)
-        check.finish(again)
-        raise
+    reading = _Reading(
+        wheels, params, integration, t_start, at_times, track_every, check_time, keep_range,
+        watch,
+    )  # fmt: skip
     run = BlockPropagation(params, method=method, integration=integration, pose0=pose0, cov0=cov0)
     # The linearisation check: the sigma points, and for the paper's method first order.
     sigma = SigmaReckoning(params, integration, pose0) if method is not Method.SIGMA else None
     exact = None
     if method is Method.PAPER:
         exact = BlockPropagation(params, integration=integration, pose0=pose0, cov0=cov0)
-    keeper = _Keeper(track_every, keep_range, check_time)
     running = [r for r in (run, sigma, exact) if r is not None]
     try:
-        last_t, last_counts = t_start, np.full(2, np.nan)
-        for block in again():
-            check.add(block)
-            if watch is not None:
-                watch(block)
-            steps = grid.add(block)
-            if not grid.started:
-                continue
-            keep, checked = keeper.among(steps, grid.t0)
+        for steps, keep, check_keep in reading.blocks():
             run.add(steps.n_right, steps.n_left, keep)
-            check_keep = [keeper.check_step] if checked and keeper.check_step is not None else []
             for other in (sigma, exact):
                 if other is not None:
                     other.add(steps.n_right, steps.n_left, check_keep)
-            if len(steps):
-                last_t = float(steps.t_s[-1])
-                last_counts = np.array([steps.n_right[-1], steps.n_left[-1]])
-        check.finish(again)
-        n = grid.steps
-        prop = run.finish(keeper.end(n, last_t, last_counts))
-        check_step = n if keeper.check_step is None else keeper.check_step
-        at_end = [n] if keeper.check_step is None else []  # the check at the endpoint
+        prop = run.finish(reading.end())
+        check_step = reading.check_step
+        at_end = [check_step] if reading.keeper.check_step is None else []  # at the endpoint
         row = int(np.searchsorted(prop.index, check_step))
         if sigma is None:  # the sigma method has both
             comparison = prop.comparison(row)
@@ -230,19 +288,75 @@ def propagate_log(
             comparison = Comparison(
                 first.cov[0], moments.cov[0] + first.random_cov[0], moments.shift[0]
             )
-        track = None
-        if track_every is not None:
-            track = unique_indices(np.append(np.arange(0, n + 1, track_every), n))
-        return Kept(
-            steps=n,
-            prop=prop,
-            t_s=np.concatenate(keeper.t),
-            counts=np.concatenate(keeper.counts),
-            marks=grid.marks,
-            track=track,
-            check_step=check_step,
-            check=comparison,
-        )
+        return reading.kept(prop, comparison)
     finally:  # stops the sigma points' worker threads of a run given up (none after finish)
         for reckoning in running:
             reckoning.close()
+
+
+class ShortRun:
+    """A short log's steps, read whole for the sigma method: a run to propagate in a stack
+    with others (:func:`odocov.propagation.stacked.propagate_stacked`), then :meth:`kept`.
+
+    Made by :func:`read_short`; the numbers are those of :func:`propagate_log`.
+    """
+
+    def __init__(self, reading: _Reading, run: StackedRun | None, alone: Propagation | None):
+        self._reading = reading
+        #: The run for a stack; None when it cannot go in one (no steps), and then
+        #: :attr:`alone` holds its propagation.
+        self.run = run
+        self.alone = alone
+
+    def kept(self, prop: Propagation | None = None) -> Kept:
+        """The replay's result, from the stack's propagation of :attr:`run` (or alone)."""
+        prop = self.alone if prop is None else prop
+        if prop is None:
+            raise ValueError("a stacked run needs its propagation")
+        row = int(np.searchsorted(prop.index, self._reading.check_step))
+        return self._reading.kept(prop, prop.comparison(row))
+
+
+def read_short(
+    wheels: WheelData | WheelStream,
+    params: RobotParams,
+    *,
+    integration: Integration,
+    pose0: FloatArray,
+    cov0: FloatArray,
+    t_start: float,
+    at_times: FloatArray,
+    check_time: float | None = None,
+    watch: Callable[[SampleBlock], None] | None = None,
+) -> ShortRun | None:
+    """Read a short log's steps for the sigma method, or None for a log too long to stack.
+
+    The arguments are those of :func:`propagate_log` (``method=Method.SIGMA``, no track
+    and no range); a log is short when its samples and the wanted times make at most
+    :data:`odocov.propagation.stacked.MAX_STEPS` steps. None is decided before anything
+    is read.
+
+    Raises:
+        LogFormatError: as :func:`propagate_log`.
+    """
+    if isinstance(wheels, WheelStream) or len(wheels) + at_times.shape[0] + 1 > MAX_STEPS:
+        return None
+    reading = _Reading(
+        wheels, params, integration, t_start, at_times, None, check_time, None, watch
+    )
+    rights, lefts, keeps = [], [], []
+    for steps, keep, _ in reading.blocks():
+        rights.append(steps.n_right)
+        lefts.append(steps.n_left)
+        keeps.append(keep)
+    keeps.append(reading.end())
+    n_right = np.concatenate(rights) if rights else np.zeros(0)
+    n_left = np.concatenate(lefts) if lefts else np.zeros(0)
+    keep = np.concatenate(keeps)
+    if n_right.shape[0] and keep[0] >= 1:
+        return ShortRun(reading, StackedRun(n_right, n_left, keep, pose0, cov0), None)
+    run = BlockPropagation(  # no steps, or X_0 kept: alone (the same numbers)
+        params, method=Method.SIGMA, integration=integration, pose0=pose0, cov0=cov0
+    )
+    run.add(n_right, n_left, keep)
+    return ShortRun(reading, None, run.finish())

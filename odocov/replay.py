@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from odocov.datapath import propagate_log
+from odocov.datapath import Kept, ShortRun, propagate_log, read_short
 from odocov.errors import LogFormatError, StartError
 from odocov.log import Log, SampleBlock
 from odocov.params import RobotParams
@@ -342,6 +342,61 @@ def replay(
         )  # fmt: skip
     except LogFormatError as err:
         raise LogFormatError(named(log.source, str(err))) from None
+    return _replayed(log, method, scheme, begin, wanted, kept)
+
+
+class ShortReplay:
+    """A short log read for a replay of the sigma method, waiting for the propagation of
+    its run in a stack with others (:func:`read_short_replay`)."""
+
+    def __init__(
+        self, log: Log, scheme: Integration, begin: Start, wanted: FloatArray, short: ShortRun
+    ) -> None:
+        self._log, self._scheme, self._begin, self._wanted = log, scheme, begin, wanted
+        self._short = short
+        #: The run to propagate in a stack (None: it was propagated alone already).
+        self.run = short.run
+
+    def finish(self, prop: Propagation | None = None) -> Replay:
+        """The replay, from the stack's propagation of :attr:`run` (None when it has none)."""
+        kept = self._short.kept(prop)
+        return _replayed(self._log, Method.SIGMA, self._scheme, self._begin, self._wanted, kept)
+
+
+def read_short_replay(
+    log: Log,
+    params: RobotParams,
+    *,
+    integration: Integration,
+    at_times: npt.ArrayLike,
+    check_time: float,
+    start: Start,
+    watch: Callable[[SampleBlock], None] | None = None,
+) -> ShortReplay | None:
+    """:func:`replay` with the sigma method, its propagation left to a stack of runs, or
+    None for a log too long to stack (:func:`odocov.datapath.read_short`); nothing is
+    read then. ``check_time`` must be one of ``at_times``.
+
+    Raises:
+        LogFormatError: as :func:`replay`.
+    """
+    wanted = np.asarray(at_times, dtype=np.float64).reshape(-1)
+    if not np.any(wanted == check_time):
+        raise ValueError("check_time must be one of at_times")
+    try:
+        short = read_short(
+            log.wheels, params, integration=integration, pose0=start.pose, cov0=start.cov,
+            t_start=start.t_s, at_times=wanted, check_time=check_time, watch=watch,
+        )  # fmt: skip
+    except LogFormatError as err:
+        raise LogFormatError(named(log.source, str(err))) from None
+    return None if short is None else ShortReplay(log, integration, start, wanted, short)
+
+
+def _replayed(
+    log: Log, method: Method, scheme: Integration, begin: Start, wanted: FloatArray, kept: Kept
+) -> Replay:
+    """The replay of a log from what its propagation kept."""
     prop, rows = kept.prop, kept.rows
     track_rows = rows(kept.track) if kept.track is not None else None
     return Replay(

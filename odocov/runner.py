@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import dataclasses
+import functools
 import multiprocessing
 import os
 import pickle
@@ -53,10 +54,12 @@ from odocov.replay import StartSpec
 from odocov.verify import (
     CheckMethod,
     LogFailure,
+    PendingCheck,
     RunCheck,
     VerifyResult,
+    begin_check,
     check_probability,
-    check_run,
+    propagate_checks,
     summarize,
 )
 
@@ -83,6 +86,10 @@ Progress = Callable[[int, int], None]
 #: hand their work over) and at most this many items: 1000 short CSV logs on 2 workers
 #: go in batches of 32, one message each way per batch instead of per log.
 MAX_BATCH = 32
+
+#: Items worked at a time in this process when the work has a batch form (one process):
+#: verify's short logs are propagated in stacks of this many at most.
+SERIAL_BATCH = 256
 
 #: Seconds a worker gets to exit after it was told to stop, before it is killed.
 _STOP_TIMEOUT_S = 5.0
@@ -152,9 +159,9 @@ class _RemoteTraceback(Exception):
         return str(self.args[0])
 
 
-def _batches(count: int, workers: int) -> list[range]:
-    """Consecutive index ranges covering range(count): a quarter of a share, at most MAX_BATCH."""
-    size = max(1, min(MAX_BATCH, -(-count // (4 * workers))))
+def _batches(count: int, workers: int, most: int = MAX_BATCH) -> list[range]:
+    """Consecutive index ranges covering range(count): a quarter of a share, at most ``most``."""
+    size = max(1, min(most, -(-count // (4 * workers))))
     return [range(start, min(start + size, count)) for start in range(0, count, size)]
 
 
@@ -169,13 +176,19 @@ def _die_with_parent(parent_pid: int) -> None:
 
 
 def _worker_main(
-    conn: Connection, work: Callable[[Any], Any], items: Sequence[Any], parent_pid: int
+    conn: Connection,
+    work: Callable[[Any], Any],
+    work_batch: Callable[[list[Any]], list[Any]] | None,
+    items: Sequence[Any],
+    parent_pid: int,
 ) -> None:
     """A worker: receive batches (ranges of item indices), send back one message a batch.
 
     The message is ``(start, outcomes)`` with one outcome per item from ``start`` on:
     ``("ok", result)``, or ``("error", exception, traceback_text)`` for the last one when
-    ``work`` raised. ``None`` (or a closed connection) ends the worker.
+    ``work`` raised (``work_batch``, when given, works the whole batch in one call; when
+    it raises, the batch's first item gets the error). ``None`` (or a closed connection)
+    ends the worker.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's handler came with fork
@@ -192,7 +205,12 @@ def _worker_main(
         if batch is None:
             return
         outcomes: list[tuple[Any, ...]] = []
-        for i in batch:
+        if work_batch is not None:
+            try:
+                outcomes = [("ok", r) for r in work_batch([items[i] for i in batch])]
+            except Exception as err:
+                outcomes = [("error", err, traceback.format_exc())]
+        for i in batch if work_batch is None else ():
             try:
                 outcomes.append(("ok", work(items[i])))
             except Exception as err:
@@ -220,10 +238,16 @@ def _picklable(outcomes: list[tuple[Any, ...]]) -> list[tuple[Any, ...]]:
 class _Worker(Generic[T]):
     """One worker process, its end of the pipe, and the indices it has not answered yet."""
 
-    def __init__(self, context: Any, work: Callable[[T], Any], items: Sequence[T]) -> None:
+    def __init__(
+        self,
+        context: Any,
+        work: Callable[[T], Any],
+        work_batch: Callable[[list[T]], list[Any]] | None,
+        items: Sequence[T],
+    ) -> None:
         here, there = context.Pipe()
         self.process: BaseProcess = context.Process(
-            target=_worker_main, args=(there, work, items, os.getpid()), daemon=True
+            target=_worker_main, args=(there, work, work_batch, items, os.getpid()), daemon=True
         )
         self.process.start()
         there.close()
@@ -274,6 +298,7 @@ def run_in_processes(
     jobs: int,
     on_progress: Progress | None = None,
     on_crash: Callable[[T, str], R] | None = None,
+    work_batch: Callable[[list[T]], list[R]] | None = None,
 ) -> list[R]:
     """``work`` applied to every item, in ``jobs`` processes, the results in item order.
 
@@ -294,6 +319,9 @@ def run_in_processes(
         on_crash: the result for an item whose worker process died on it, from the item
             and a sentence saying how the worker died; the other items go on in a new
             worker. None raises :class:`WorkerDied` instead.
+        work_batch: ``[work(item) for item in batch]`` in one call, where that costs
+            less (verify propagates short logs in stacks); each batch of a worker, and
+            the items in batches of :data:`SERIAL_BATCH` in this process, go through it.
 
     Raises:
         WorkerDied: a worker died on an item and ``on_crash`` is None.
@@ -306,8 +334,13 @@ def run_in_processes(
             on_progress(len(results), len(items))
 
     if jobs <= 1 or len(items) <= 1:
-        for i, item in enumerate(items):
-            finished(i, work(item))
+        if work_batch is None:
+            for i, item in enumerate(items):
+                finished(i, work(item))
+        else:
+            for batch in _batches(len(items), 1, SERIAL_BATCH):
+                for i, outcome in zip(batch, work_batch([items[i] for i in batch]), strict=True):
+                    finished(i, outcome)
         return [results[i] for i in range(len(items))]
 
     context = _context()
@@ -316,7 +349,7 @@ def run_in_processes(
     workers: list[_Worker[T]] = []
 
     def start_worker() -> None:
-        workers.append(_Worker(context, work, items))
+        workers.append(_Worker(context, work, work_batch, items))
         workers[-1].give(pending.popleft())
 
     try:
@@ -400,34 +433,85 @@ class _Task:
 
 
 def _verify_one(task: _Task) -> RunCheck | LogFailure:
-    """Read and check one log; any error becomes a LogFailure (unless debugging).
+    """Read and check one log; any error becomes a LogFailure (unless debugging)."""
+    return _verify_batch([task])[0]
+
+
+def _verify_batch(tasks: list[_Task]) -> list[RunCheck | LogFailure]:
+    """Read and check logs, the short ones' propagations in stacks
+    (:func:`odocov.verify.propagate_checks`); each log's errors are its own.
 
     Numbers that are not finite -- in the log or in the results -- are errors of this
     log (:mod:`odocov.guard`); numpy's floating-point warnings are silenced (the
-    results are checked instead) and other warnings become notes of the run.
+    results are checked instead) and other warnings become notes of the run. A log that
+    waits for a stack is all that is held: a log that is not stacked is checked at once.
     """
+    out: list[RunCheck | LogFailure | None] = [None] * len(tasks)
+    waiting: list[tuple[int, PendingCheck, list[str]]] = []
+    for i, task in enumerate(tasks):
+        begun, notes = _attempt(task, functools.partial(_begin, task))
+        if isinstance(begun, LogFailure):
+            out[i] = begun
+        elif begun.run is None:
+            out[i] = _finish(task, begun, notes)
+        else:
+            waiting.append((i, begun, notes))
+    try:
+        with np.errstate(all="ignore"):
+            propagate_checks([pending for _, pending, _ in waiting])
+    except Exception:  # unexpected: each log alone, so that only the one at fault fails
+        for i, pending, _ in waiting:
+            done, _ = _attempt(tasks[i], functools.partial(propagate_checks, [pending]))
+            if isinstance(done, LogFailure):
+                out[i] = done
+    for i, pending, notes in waiting:
+        if out[i] is None:
+            out[i] = _finish(tasks[i], pending, notes)
+    return [o for o in out if o is not None]
+
+
+def _begin(task: _Task) -> PendingCheck:
+    log = read_log(task.path, task.options)
+    check_log_values(log)
+    return begin_check(
+        log,
+        task.params,
+        task.method,
+        integration=task.integration,
+        confidence=task.confidence,
+        track_points=task.track_points,
+        index=task.index,
+        effects=task.effects,
+        sampling=task.sampling,
+        start=task.start,
+    )
+
+
+def _finish(task: _Task, pending: PendingCheck, notes: list[str]) -> RunCheck | LogFailure:
+    """The check of a propagated run, with the notes of its reading."""
+
+    def finish() -> RunCheck:
+        run = pending.finish()
+        check_run_finite(run, pending.log, task.params)
+        return run
+
+    run, more = _attempt(task, finish)
+    if isinstance(run, LogFailure):
+        return run
+    notes = notes + [n for n in more if n not in notes]
+    return dataclasses.replace(run, notes=(*run.notes, *notes)) if notes else run
+
+
+def _attempt(task: _Task, step: Callable[[], T]) -> tuple[T | LogFailure, list[str]]:
+    """``step()`` and the warnings it raised as notes, or the log's failure (unless debugging)."""
     try:
         with collected_warnings() as notes, np.errstate(all="ignore"):
-            log = read_log(task.path, task.options)
-            check_log_values(log)
-            run = check_run(
-                log,
-                task.params,
-                task.method,
-                integration=task.integration,
-                confidence=task.confidence,
-                track_points=task.track_points,
-                index=task.index,
-                effects=task.effects,
-                sampling=task.sampling,
-                start=task.start,
-            )
-            check_run_finite(run, log, task.params)
+            value = step()
     except (OdocovError, OSError) as err:
         if task.debug:
             raise
         message = str(err) if isinstance(err, OdocovError) else f"{err.strerror or err}"
-        return _failure(task, message)
+        return _failure(task, message), []
     except Exception as err:  # one broken log must not cost the others their results
         if task.debug:
             raise
@@ -435,8 +519,8 @@ def _verify_one(task: _Task) -> RunCheck | LogFailure:
             task,
             f"unexpected error ({type(err).__name__}: {err}); rerun with --debug for the"
             " traceback and please report it",
-        )
-    return dataclasses.replace(run, notes=(*run.notes, *notes)) if notes else run
+        ), []
+    return value, notes
 
 
 def _failure(task: _Task, message: str) -> LogFailure:
@@ -542,6 +626,7 @@ def verify_paths(
         workers,
         on_progress,
         None if debug else _crashed,
+        work_batch=_verify_batch,
     )
     failures = [
         LogFailure(str(item.path), item.message, i)

@@ -55,9 +55,24 @@ from odocov.log import Log, SampleBlock, steps_from
 from odocov.montecarlo.endpoint import Sampled, SampledFixes, Sampling, sampled_fix_tests
 from odocov.montecarlo.sampling import sample_runs
 from odocov.params import DEFAULT_EFFECTS, EffectName, RobotParams, with_effects
-from odocov.propagation import DEFAULT_METHOD, Integration, Method, default_integration
-from odocov.propagation.sigma import Linearisation
-from odocov.replay import Replay, Start, StartSource, StartSpec, replay, run_start
+from odocov.propagation import (
+    DEFAULT_METHOD,
+    Integration,
+    Method,
+    Propagation,
+    default_integration,
+)
+from odocov.propagation.sigma import Linearisation, check_linearisations
+from odocov.propagation.stacked import propagate_stacked
+from odocov.replay import (
+    Replay,
+    Start,
+    StartSource,
+    StartSpec,
+    read_short_replay,
+    replay,
+    run_start,
+)
 from odocov.stats import binomial_sf, chi2_quantile, clopper_pearson
 from odocov.wheels import count_blocks, encoder_counts
 
@@ -74,16 +89,19 @@ __all__ = [
     "FixSeries",
     "LogCopy",
     "LogFailure",
+    "PendingCheck",
     "RunCheck",
     "SameRobot",
     "SetStatistics",
     "Verdict",
     "VerifyResult",
+    "begin_check",
     "check_probability",
     "check_run",
     "find_copies",
     "log_fingerprint",
     "mahalanobis_squared",
+    "propagate_checks",
     "propagation_of",
     "same_robot_statistics",
     "set_statistics",
@@ -444,59 +462,187 @@ def check_run(
         StartError: the run cannot start as asked (:func:`odocov.replay.run_start`).
         ValueError: confidence outside (0, 1), track_points below 1.
     """
-    check_probability("confidence", confidence)
-    if len(log.fixes) == 0:
-        raise LogFormatError(
-            f"{log.source}: no reference fixes; verify needs a fix at the start and at least"
-            " one later fix"
-        )
-    begin = run_start(log, start=start)
-    fixes = log.fixes
-    fix_t = fixes.t_s
-    t_end = log.wheels.t_last_s
-    # After a start at a fix the later fixes are compared; after a given start, every fix.
-    later = fix_t > begin.t_s if begin.source is StartSource.FIRST_FIX else fix_t >= begin.t_s
-    inside_log = later & (fix_t <= t_end)
-    planar = fixes.known[:, 0] & fixes.known[:, 1]
-    compared = np.flatnonzero(inside_log & planar)
-    notes = list(log.notes) + list(begin.notes)
-    late = int(np.count_nonzero(fix_t > t_end))
-    if late:
-        notes.append(
-            f"{late} reference fix(es) after the last encoder sample ({t_end:.3f} s) not compared"
-        )
-    partial = int(np.count_nonzero(inside_log & ~planar))
-    if partial:
-        notes.append(
-            f"{partial} reference fix(es) that do not know both x and y not compared (no x-y test)"
-        )
-    if compared.size == 0:
-        raise LogFormatError(
-            f"{log.source}: no reference fix after the first one that knows x and y lies inside"
-            f" the encoder log (fixes: {len(fixes)}, encoder log ends at {t_end:.3f} s); verify"
-            " needs a fix at the start and at least one later fix"
-        )
-    known = fixes.known[compared]
-    heading_unknown = int(np.count_nonzero(~known[:, 2]))
-    if heading_unknown:
-        notes.append(
-            f"{heading_unknown} of {compared.size} compared fix(es) do not know their heading:"
-            " tested in x-y only (full pose not tested)"
-        )
-    track_every = None
-    if track_points is not None:
-        if track_points < 1:
-            raise ValueError("track_points must be at least 1")
-        track_every = max(1, math.ceil(len(log.wheels) / track_points))
-    propagated = propagation_of(method)
-    scheme = default_integration(propagated) if integration is None else integration
-    wheels = WheelDigest()  # the fingerprint's, from the replay's reading of the counts
-    result = replay(
-        log, with_effects(params, effects), propagated, integration=scheme,
-        at_times=fix_t[compared], track_every=track_every,
-        check_time=float(fix_t[compared][-1]), start=begin, watch=wheels.add,
+    pending = begin_check(
+        log, params, method, integration=integration, confidence=confidence,
+        track_points=track_points, index=index, effects=effects, sampling=sampling,
+        start=start,
+    )  # fmt: skip
+    propagate_checks([pending])
+    return pending.finish()
+
+
+class PendingCheck:
+    """A run read for :func:`check_run`, whose check waits for its propagation.
+
+    :func:`begin_check` reads it, :func:`propagate_checks` propagates many at once (the
+    short runs of the sigma method in stacks, :mod:`odocov.propagation.stacked`), and
+    :meth:`finish` makes the check; check_run is the three in a row, for one run, and
+    the numbers are the same however many are propagated together.
+    """
+
+    def __init__(
+        self,
+        log: Log,
+        params: RobotParams,
+        method: CheckMethod,
+        *,
+        integration: Integration | None,
+        confidence: float,
+        track_points: int | None,
+        index: int,
+        effects: tuple[EffectName, ...],
+        sampling: Sampling | None,
+        start: StartSpec | None,
+    ) -> None:
+        check_probability("confidence", confidence)
+        if len(log.fixes) == 0:
+            raise LogFormatError(
+                f"{log.source}: no reference fixes; verify needs a fix at the start and at"
+                " least one later fix"
+            )
+        begin = run_start(log, start=start)
+        fixes = log.fixes
+        fix_t = fixes.t_s
+        t_end = log.wheels.t_last_s
+        # After a start at a fix the later fixes are compared; after a given start, every fix.
+        later = fix_t > begin.t_s if begin.source is StartSource.FIRST_FIX else fix_t >= begin.t_s
+        inside_log = later & (fix_t <= t_end)
+        planar = fixes.known[:, 0] & fixes.known[:, 1]
+        compared = np.flatnonzero(inside_log & planar)
+        notes = list(log.notes) + list(begin.notes)
+        late = int(np.count_nonzero(fix_t > t_end))
+        if late:
+            notes.append(
+                f"{late} reference fix(es) after the last encoder sample ({t_end:.3f} s) not"
+                " compared"
+            )
+        partial = int(np.count_nonzero(inside_log & ~planar))
+        if partial:
+            notes.append(
+                f"{partial} reference fix(es) that do not know both x and y not compared (no"
+                " x-y test)"
+            )
+        if compared.size == 0:
+            raise LogFormatError(
+                f"{log.source}: no reference fix after the first one that knows x and y lies"
+                f" inside the encoder log (fixes: {len(fixes)}, encoder log ends at"
+                f" {t_end:.3f} s); verify needs a fix at the start and at least one later fix"
+            )
+        known = fixes.known[compared]
+        heading_unknown = int(np.count_nonzero(~known[:, 2]))
+        if heading_unknown:
+            notes.append(
+                f"{heading_unknown} of {compared.size} compared fix(es) do not know their"
+                " heading: tested in x-y only (full pose not tested)"
+            )
+        track_every = None
+        if track_points is not None:
+            if track_points < 1:
+                raise ValueError("track_points must be at least 1")
+            track_every = max(1, math.ceil(len(log.wheels) / track_points))
+        propagated = propagation_of(method)
+        scheme = default_integration(propagated) if integration is None else integration
+        self.log, self.params, self.method, self.scheme = log, params, method, scheme
+        self.confidence, self.index, self.effects = confidence, index, effects
+        self.sampling = sampling
+        self._compared, self._known, self._notes = compared, known, notes
+        self._wheels = WheelDigest()  # the fingerprint's, from the replay's reading of the counts
+        self.declared = declared = with_effects(params, effects)
+        times = fix_t[compared]
+        check_time = float(times[-1])
+        self._short = None
+        if propagated is Method.SIGMA and track_every is None:
+            self._short = read_short_replay(
+                log, declared, integration=scheme, at_times=times, check_time=check_time,
+                start=begin, watch=self._wheels.add,
+            )  # fmt: skip
+        self._result: Replay | None = None
+        if self._short is None:
+            self._result = replay(
+                log, declared, propagated, integration=scheme, at_times=times,
+                track_every=track_every, check_time=check_time, start=begin,
+                watch=self._wheels.add,
+            )  # fmt: skip
+        #: The run to propagate in a stack; None when it was propagated as it was read.
+        self.run = None if self._short is None else self._short.run
+        self._linearisation: Linearisation | None = None
+
+    def propagated(self, prop: Propagation | None) -> Replay:
+        """The replay of the run, from the stack's propagation of :attr:`run` (None: the
+        run was propagated as it was read)."""
+        if self._result is None:
+            if self._short is None:
+                raise ValueError("the run has not been read")
+            self._result = self._short.finish(prop)
+        return self._result
+
+    def finish(self) -> RunCheck:
+        """The check of the run (after :func:`propagate_checks`)."""
+        if self._result is None:
+            if self.run is not None:
+                raise ValueError("the run has not been propagated (propagate_checks)")
+            self.propagated(None)
+        if self._result is None:
+            raise ValueError("the run has not been propagated (propagate_checks)")
+        return _checked(self, self._result, self._linearisation)
+
+    @property
+    def _check_cov(self) -> FloatArray:
+        """The reference covariance added in the linearisation check: the last fix's."""
+        return np.asarray(self.log.fixes.cov[self._compared[-1]])
+
+
+def begin_check(
+    log: Log,
+    params: RobotParams,
+    method: CheckMethod = DEFAULT_METHOD,
+    *,
+    integration: Integration | None = None,
+    confidence: float = 0.95,
+    track_points: int | None = None,
+    index: int = 0,
+    effects: tuple[EffectName, ...] = DEFAULT_EFFECTS,
+    sampling: Sampling | None = None,
+    start: StartSpec | None = None,
+) -> PendingCheck:
+    """The first part of :func:`check_run` (the same arguments and errors): the run read,
+    and propagated unless it is a short one that a stack can take (:attr:`PendingCheck.run`)."""
+    return PendingCheck(
+        log, params, method, integration=integration, confidence=confidence,
+        track_points=track_points, index=index, effects=effects, sampling=sampling,
+        start=start,
     )  # fmt: skip
 
+
+def propagate_checks(pending: Sequence[PendingCheck]) -> None:
+    """Propagate the runs that wait for it, those of one robot and scheme in one stack."""
+    groups: dict[tuple[int, tuple[EffectName, ...], Integration], list[PendingCheck]] = {}
+    for item in pending:
+        if item.run is not None:
+            key = (id(item.params), item.effects, item.scheme)
+            groups.setdefault(key, []).append(item)
+    for items in groups.values():
+        runs = [item.run for item in items if item.run is not None]
+        props = propagate_stacked(runs, items[0].declared, items[0].scheme)
+        checks: dict[float, list[tuple[PendingCheck, Replay]]] = {}
+        for item, prop in zip(items, props, strict=True):
+            checks.setdefault(item.confidence, []).append((item, item.propagated(prop)))
+        for confidence, done in checks.items():  # the linearisation checks, at once too
+            pairs = [result.check for _, result in done]
+            extra = np.array([item._check_cov for item, _ in done])
+            found = check_linearisations(pairs, extra, confidence=confidence)
+            for (item, _), linearisation in zip(done, found, strict=True):
+                item._linearisation = linearisation
+
+
+def _checked(plan: PendingCheck, result: Replay, linearisation: Linearisation | None) -> RunCheck:
+    """The check of a run from its replay (the second part of :func:`check_run`), and its
+    linearisation check if made already."""
+    log, compared, known = plan.log, plan._compared, plan._known
+    fixes = log.fixes
+    fix_t = fixes.t_s
+    method, params, effects, index = plan.method, plan.params, plan.effects, plan.index
+    confidence, scheme = plan.confidence, plan.scheme
     odo = np.array(result.at.pose)
     odo[:, 2] = wrap_angle(odo[:, 2])
     shift = result.at.mean - result.at.pose
@@ -531,7 +677,7 @@ def check_run(
     sampled = None
     if method is Sampled.MONTECARLO:
         series, sampled = sampled_series(
-            result, log, compared, params, effects, sampling or Sampling(), index
+            result, log, compared, params, effects, plan.sampling or Sampling(), index
         )
     if result.track is not None:
         track_t, track_pose, track_cov = result.track_t_s, result.track.pose, result.track.cov
@@ -544,14 +690,18 @@ def check_run(
         confidence=confidence,
         start=result.start,
         fixes=series,
-        linearisation=result.linearisation(cov_fix[-1], confidence),
+        linearisation=(
+            result.linearisation(cov_fix[-1], confidence)
+            if linearisation is None
+            else linearisation
+        ),
         track_t_s=readonly_copy(track_t),
         track_pose=readonly_copy(track_pose),
         track_cov=readonly_copy(track_cov),
-        notes=tuple(notes),
+        notes=tuple(plan._notes),
         index=index,
         sampled=sampled,
-        fingerprint=log_fingerprint(log, params, scheme, wheels),
+        fingerprint=log_fingerprint(log, params, scheme, plan._wheels),
     )
 
 

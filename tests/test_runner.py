@@ -28,7 +28,14 @@ from odocov.propagation import Method
 from odocov.report.document import verify_document
 from odocov.runner import WorkerDied, run_in_processes, verify_paths
 from odocov.simulate import parse_path, simulate_run
-from odocov.verify import RunCheck, check_run, summarize
+from odocov.verify import (
+    PendingCheck,
+    RunCheck,
+    begin_check,
+    check_run,
+    propagate_checks,
+    summarize,
+)
 from tests.vehicles import SEED_VEHICLE
 
 PARAMS = SEED_VEHICLE
@@ -142,12 +149,12 @@ def test_a_failure_costs_only_itself(logs: list[Path], bad: dict[str, Path]) -> 
 def test_an_unexpected_error_is_a_failure_that_asks_for_debug(
     logs: list[Path], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    def check_run_failing_on_the_second(*args: Any, **kwargs: Any) -> RunCheck:
+    def begin_failing_on_the_second(*args: Any, **kwargs: Any) -> PendingCheck:
         if kwargs["index"] == 1:
             raise ZeroDivisionError("division by zero")
-        return check_run(*args, **kwargs)
+        return begin_check(*args, **kwargs)
 
-    monkeypatch.setattr(runner, "check_run", check_run_failing_on_the_second)
+    monkeypatch.setattr(runner, "begin_check", begin_failing_on_the_second)
     result = verify_paths(logs[:3], PARAMS, jobs=1)
     assert [r.index for r in result.runs] == [0, 2]
     (failure,) = result.failures
@@ -157,6 +164,43 @@ def test_an_unexpected_error_is_a_failure_that_asks_for_debug(
     )
     with pytest.raises(ZeroDivisionError):
         verify_paths(logs[:3], PARAMS, jobs=1, debug=True)
+
+
+@pytest.mark.parametrize("stage", ["stack", "finish"])
+def test_an_error_in_a_stack_costs_only_its_log(
+    logs: list[Path], monkeypatch: pytest.MonkeyPatch, stage: str
+) -> None:
+    """The short logs are propagated in one stack and finished one by one: an error in
+    either stage is the failure of the log at fault (the stack is then propagated log by
+    log), and the others' results are those of a clean run."""
+    clean = verify_paths(logs[:4], PARAMS, jobs=1)
+
+    def propagate_failing_with_the_third(pending: list[PendingCheck]) -> None:
+        if any(p.index == 2 for p in pending):
+            raise ZeroDivisionError("division by zero")
+        propagate_checks(pending)
+
+    finish = PendingCheck.finish
+
+    def finish_failing_on_the_third(self: PendingCheck) -> RunCheck:
+        if self.index == 2:
+            raise ZeroDivisionError("division by zero")
+        return finish(self)
+
+    if stage == "stack":
+        monkeypatch.setattr(runner, "propagate_checks", propagate_failing_with_the_third)
+    else:
+        monkeypatch.setattr(PendingCheck, "finish", finish_failing_on_the_third)
+    result = verify_paths(logs[:4], PARAMS, jobs=1)
+    assert [r.index for r in result.runs] == [0, 1, 3]
+    (failure,) = result.failures
+    assert failure.message.startswith(f"{logs[2]}: unexpected error (ZeroDivisionError")
+    for got in result.runs:
+        (want,) = [r for r in clean.runs if r.index == got.index]
+        assert got.fixes.d2.tobytes() == want.fixes.d2.tobytes()
+        assert got.linearisation.first_order_coverage == want.linearisation.first_order_coverage
+    with pytest.raises(ZeroDivisionError):
+        verify_paths(logs[:4], PARAMS, jobs=1, debug=True)
 
 
 def test_debug_lets_a_bad_log_through(logs: list[Path], bad: dict[str, Path]) -> None:
@@ -309,12 +353,12 @@ def test_batches_cover_the_items_once_in_order() -> None:
 def test_a_worker_that_dies_on_a_log_costs_only_that_log(
     logs: list[Path], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    def check_run_dying_on_the_second(*args: Any, **kwargs: Any) -> RunCheck:
+    def begin_dying_on_the_second(*args: Any, **kwargs: Any) -> PendingCheck:
         if kwargs["index"] == 1:
             os.kill(os.getpid(), signal.SIGKILL)
-        return check_run(*args, **kwargs)
+        return begin_check(*args, **kwargs)
 
-    monkeypatch.setattr(runner, "check_run", check_run_dying_on_the_second)  # inherited by fork
+    monkeypatch.setattr(runner, "begin_check", begin_dying_on_the_second)  # inherited by fork
     result = verify_paths(logs, PARAMS, jobs=2)
     assert [r.index for r in result.runs] == [0, 2, 3, 4, 5]
     (failure,) = result.failures
