@@ -23,6 +23,15 @@ def unique_indices(a: npt.ArrayLike) -> npt.NDArray[np.intp]:
     return values
 
 
+def distinct_sorted(a: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """The distinct values of finite numbers, increasing: ``numpy.unique`` without its
+    first call's import of ``numpy.ma`` (8-12 ms, for every process that verifies)."""
+    values = np.sort(np.asarray(a, dtype=np.float64).reshape(-1))
+    if values.size:
+        values = values[np.concatenate(([True], values[1:] != values[:-1]))]
+    return values
+
+
 def step_indices(at: npt.ArrayLike | None, steps: int) -> npt.NDArray[np.intp]:
     """The step indices k wanted of a run of ``steps`` steps (any order, repeats allowed;
     None: the endpoint alone, ``[steps]``).

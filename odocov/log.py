@@ -20,7 +20,7 @@ from typing import Any, TypeAlias
 import numpy as np
 import numpy.typing as npt
 
-from odocov._arrays import readonly_copy
+from odocov._arrays import distinct_sorted, readonly_copy
 from odocov.errors import LogFormatError
 
 FloatArray = npt.NDArray[np.float64]
@@ -870,7 +870,7 @@ class StepGrid:
         stop = int(np.searchsorted(self._wanted, t[-1], side="right"))
         extra = self._wanted[self._next : stop]  # wanted times after ``low``, up to the block's end
         if starting:
-            extra = np.unique(np.concatenate(([self.t0], extra)))
+            extra = distinct_sorted(np.concatenate(([self.t0], extra)))
         samples = t[t > max(self.t0, low)]
         poses = samples
         if extra.size:  # merged into the sorted samples (a wanted time may be a sample's)

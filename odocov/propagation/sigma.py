@@ -340,29 +340,49 @@ def _gauss(w: FloatArray, centre: FloatArray, sd: FloatArray) -> FloatArray:
     return np.asarray(np.exp(-0.5 * ((w - centre) / sd) ** 2) / (sd * math.sqrt(2.0 * math.pi)))
 
 
-def _gauss_2d(
-    w1: FloatArray,
-    w2: FloatArray,
-    c: tuple[FloatArray, FloatArray],
-    sd: tuple[FloatArray, FloatArray],
+def _ring_densities(
+    rho: FloatArray, c: tuple[FloatArray, FloatArray], sd: tuple[FloatArray, FloatArray]
 ) -> FloatArray:
-    """The density of two independent normals N(c_i, sd_i^2) at (w1, w2), with one exp."""
-    u1, u2 = (w1 - c[0]) / sd[0], (w2 - c[1]) / sd[1]
-    return np.asarray(np.exp(-0.5 * (u1 * u1 + u2 * u2)) / (2.0 * math.pi * sd[0] * sd[1]))
+    """(L, len(rho)) the density of two independent normals N(c_i, sd_i^2) (each (L,))
+    summed over the _TURNS points rho (cos phi, sin phi) of each circle.
+
+    The exponent -(u1^2 + u2^2) / 2, u_i = (w_i - c_i) / sd_i, is a quadratic in rho
+    whose coefficients depend on the direction only: rho^2 P + rho Q + R, so each of the
+    L x len(rho) x _TURNS points costs two products, two sums and an exponential (the
+    form with the differences took twice as long). Its rounding, below 1e-15 of the
+    largest term (r^2 / sd^2), is far inside the quadrature's own error."""
+    cos, sin = _turns()
+    a1, a2 = 1.0 / (sd[0] * sd[0]), 1.0 / (sd[1] * sd[1])
+    p = -0.5 * (np.outer(a1, cos * cos) + np.outer(a2, sin * sin))  # (L, T)
+    q = np.outer(c[0] * a1, cos) + np.outer(c[1] * a2, sin)
+    r = -0.5 * (c[0] * c[0] * a1 + c[1] * c[1] * a2)
+    exponent = (rho * rho)[None, :, None] * p[:, None, :]
+    exponent += rho[None, :, None] * q[:, None, :]
+    exponent += r[:, None, None]
+    np.exp(exponent, out=exponent)
+    return np.asarray(exponent.sum(axis=2) / (2.0 * math.pi * sd[0] * sd[1])[:, None])
+
+
+@functools.lru_cache(maxsize=1)
+def _turns() -> tuple[FloatArray, FloatArray]:
+    """cos phi and sin phi of the _TURNS directions around a circle."""
+    phi = 2.0 * math.pi * np.arange(_TURNS) / _TURNS
+    cos, sin = np.cos(phi), np.sin(phi)
+    cos.setflags(write=False)
+    sin.setflags(write=False)
+    return cos, sin
 
 
 @functools.lru_cache(maxsize=8)
-def _disc(r: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+def _disc(r: float) -> tuple[FloatArray, FloatArray]:
     """The nodes of the disc of radius r of the three-dimensional case: rho = r sin t over
-    [0, r] (d rho = r cos t dt), the half width r cos t of the ball along the narrowest
-    axis there, and the points (w1, w2) = rho (cos phi, sin phi), (96, 64) each."""
+    [0, r] (d rho = r cos t dt) and the half width r cos t of the ball along the narrowest
+    axis there, 96 each (the directions around each circle: :func:`_turns`)."""
     t = 0.25 * math.pi * (1.0 + _GL_NODES)
     rho, half_width = r * np.sin(t), r * np.cos(t)
-    phi = 2.0 * math.pi * np.arange(_TURNS) / _TURNS
-    w1, w2 = rho[:, None] * np.cos(phi), rho[:, None] * np.sin(phi)
-    for arr in (rho, half_width, w1, w2):
+    for arr in (rho, half_width):
         arr.setflags(write=False)
-    return rho, half_width, w1, w2
+    return rho, half_width
 
 
 def ellipse_coverage(
@@ -451,13 +471,10 @@ def ellipse_coverages(
         inner = 0.5 * (t_hi - t_lo) * np.sum(_GL_WEIGHTS * integrand, axis=1)
         value[spread] = np.where(lo >= hi, 0.0, inner)
     else:
-        rho, half_width, w1, w2 = _disc(r)
+        rho, half_width = _disc(r)
         sd_mid = np.maximum(sd[:, 1], 1e-3 * sd[:, 2])  # a flat distribution, as a very thin one
-        density = _gauss_2d(
-            w1, w2, (cc[:, 1, None, None], cc[:, 2, None, None]),
-            (sd_mid[:, None, None], sd[:, 2, None, None]),
-        )  # fmt: skip
-        ring = density.sum(axis=2) * (2.0 * math.pi / _TURNS)  # integral over phi at each rho
+        density = _ring_densities(rho, (cc[:, 1], cc[:, 2]), (sd_mid, sd[:, 2]))
+        ring = density * (2.0 * math.pi / _TURNS)  # integral over phi at each rho
         integrand = ring * _between(half_width, cc[:, 0:1], sd[:, 0:1]) * rho * half_width
         value[spread] = 0.25 * math.pi * np.sum(_GL_WEIGHTS * integrand, axis=1)
     out[rows] = value
