@@ -245,6 +245,9 @@ class TravelCheck:
         self.longest_s = -math.inf  # the longest interval
         self._carry = _Carry()
         self._median_s: float | None = None
+        # The readings of blocks whose other figures of the signs of ticks wait.
+        self._pending: list[tuple[_Wheel, CountArray, FloatArray, int]] = []
+        self._blocks = 0
 
     def add(self, block: SampleBlock) -> None:
         """Take the next block of samples."""
@@ -256,18 +259,30 @@ class TravelCheck:
         for wheel in self.wheels:
             allowed = _allowed(dt, self.max_speed_mps, wheel.metres_per_count)
             wheel.steps.add(np.diff(counts[wheel.name]).astype(np.float64), allowed)
-            if self.ticks_possible:
-                self._add_readings(wheel, counts[wheel.name], allowed, len(block))
+            if self.ticks_possible and len(block):
+                own = counts[wheel.name][counts[wheel.name].shape[0] - len(block) :]
+                wheel.low = min(wheel.low, float(own.min()))
+                wheel.high = max(wheel.high, float(own.max()))
+                self._pending.append((wheel, counts[wheel.name], allowed, len(block)))
+        self._blocks += 1
+        if self._pending and self._blocks > 1:  # from the second block on, at once
+            self._readings_figures()
+
+    def _readings_figures(self) -> None:
+        """The other figures of the signs of ticks, of the blocks taken so far. Those of a
+        log's first block wait for a second block: a log of one block (a short log) needs
+        them only when its readings all lie within a step's reach (a counter's leave it
+        within seconds), and most short logs are spared them."""
+        for wheel, values, allowed, n in self._pending:
+            self._add_readings(wheel, values, allowed, n)
+        self._pending = []
 
     @staticmethod
     def _add_readings(wheel: _Wheel, values: CountArray, allowed: FloatArray, n: int) -> None:
-        """The figures of the signs of ticks read as readings, from ``values`` (the ``n``
-        readings of a block, after the one before it)."""
+        """The figures of the signs of ticks read as readings besides the smallest and
+        largest, from ``values`` (the ``n`` readings of a block, after the one before it)."""
         if n == 0:
             return
-        own = values[values.shape[0] - n :]
-        wheel.low = min(wheel.low, float(own.min()))
-        wheel.high = max(wheel.high, float(own.max()))
         wheel.readings.add(values[1:].astype(np.float64), allowed)  # each reading as a step
         floats = values.astype(np.float64)
         sums = np.cumsum(np.concatenate(([wheel.total], floats[floats.shape[0] - n :])))[1:]
@@ -352,6 +367,8 @@ class TravelCheck:
         for wheel in self.wheels:  # the first sign; cheapest first
             if max(abs(wheel.high), abs(wheel.low)) > wheel.limit(self.longest_s, speed):
                 return None  # a reading beyond the longest step's reach
+        self._readings_figures()
+        for wheel in self.wheels:
             if wheel.readings.found:
                 floor_s = self.median_interval(again)
                 if wheel.readings.beyond(wheel.limit(floor_s, speed)):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -16,11 +17,13 @@ from odocov.log import (
     OdometryTrack,
     PositionKind,
     Positions,
+    SampleBlock,
     SampleOrigin,
     WheelUnit,
+    sample_blocks,
 )
 from odocov.params import RobotParams
-from odocov.plausibility import check_wheel_travel
+from odocov.plausibility import TravelCheck, check_wheel_travel
 from odocov.wheels import encoder_counts
 from tests.io.bags import held
 from tests.io.test_realdata import HUSKY
@@ -295,3 +298,33 @@ def test_check_wheel_travel_directly() -> None:
     check_wheel_travel(counts, counts, SEED_VEHICLE)
     one = EncoderSamples(np.zeros(1), np.zeros(1), np.zeros(1))
     check_wheel_travel(counts, one, SEED_VEHICLE)
+
+
+@pytest.mark.parametrize("size", [1, 2, 7, 100, 1 << 16])
+def test_the_signs_of_ticks_do_not_depend_on_the_blocks(size: int) -> None:
+    """The figures of the signs of ticks wait for a second block (a log of one block is
+    spared them unless its readings stay within reach): fed in blocks of any size, the
+    same figures and the same error as in one."""
+    counts = read_log(REPO / "sample_logs" / "fb_4m").wheels
+    assert isinstance(counts, EncoderSamples)
+    ticks = samples(ticks_of(counts.left), ticks_of(counts.right))
+
+    def checked(block_size: int) -> tuple[TravelCheck, str]:
+        check = TravelCheck(WheelUnit.COUNTS, ticks.origin, SEED_VEHICLE)
+
+        def blocks() -> Iterator[SampleBlock]:
+            return sample_blocks(ticks, block_size, ticks.origin)
+
+        for block in blocks():
+            check.add(block)
+        with pytest.raises(LogFormatError) as info:
+            check.finish(blocks)
+        return check, str(info.value)
+
+    whole, message = checked(len(ticks))
+    check, got = checked(size)
+    assert got == message == error(ticks)
+    for a, b in zip(check.wheels, whole.wheels, strict=True):
+        figures = ("low", "high", "total", "total_low", "total_high", "moving", "reversals")
+        assert [getattr(a, f) for f in figures] == [getattr(b, f) for f in figures]
+        assert (a.readings.largest, a.readings.nan) == (b.readings.largest, b.readings.nan)
