@@ -53,7 +53,6 @@ from odocov.errors import LogFormatError
 from odocov.joint import RunBlock, StackedTest, run_block, stacked_test
 from odocov.log import Log, SampleBlock, steps_from
 from odocov.montecarlo.endpoint import Sampled, SampledFixes, Sampling, sampled_fix_tests
-from odocov.montecarlo.sampling import sample_runs
 from odocov.params import DEFAULT_EFFECTS, EffectName, RobotParams, with_effects
 from odocov.propagation import (
     DEFAULT_METHOD,
@@ -858,6 +857,8 @@ def sampled_series(
         sampling: the number of runs, the seed and the threads.
         index: the log's place in the input (it chooses the log's random stream).
     """
+    from odocov.montecarlo.sampling import sample_runs  # only for this method
+
     # The runs need every step's counts: the whole series, held (a long log is read whole).
     counts = encoder_counts(log.wheels, params, integration=result.integration)
     series = steps_from(counts, result.start.t_s, result.at_t_s)

@@ -18,17 +18,51 @@ integration scheme as the propagation it is compared with. The parts:
   (``odocov verify --method montecarlo``).
 """
 
-from odocov.montecarlo.compare import (
-    CovarianceComparison,
-    Envelope,
-    Normality,
-    compare_covariance,
-    envelope_check,
-    normality_test,
-)
-from odocov.montecarlo.endpoint import SampledFixes, sampled_fix_tests
-from odocov.montecarlo.run import MonteCarloRun, Point, Track, montecarlo
-from odocov.montecarlo.sampling import Samples, draw_parameters, sample_runs
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from odocov.montecarlo.compare import (
+        CovarianceComparison,
+        Envelope,
+        Normality,
+        compare_covariance,
+        envelope_check,
+        normality_test,
+    )
+    from odocov.montecarlo.endpoint import SampledFixes, sampled_fix_tests
+    from odocov.montecarlo.run import MonteCarloRun, Point, Track, montecarlo
+    from odocov.montecarlo.sampling import Samples, draw_parameters, sample_runs
+
+#: Where each name of the package lives: a name is imported from its module when first
+#: asked for (verify needs only the endpoint test's types; the rest costs 10 ms).
+_MODULES = {
+    "CovarianceComparison": "compare",
+    "Envelope": "compare",
+    "Normality": "compare",
+    "compare_covariance": "compare",
+    "envelope_check": "compare",
+    "normality_test": "compare",
+    "SampledFixes": "endpoint",
+    "sampled_fix_tests": "endpoint",
+    "MonteCarloRun": "run",
+    "Point": "run",
+    "Track": "run",
+    "montecarlo": "run",
+    "Samples": "sampling",
+    "draw_parameters": "sampling",
+    "sample_runs": "sampling",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _MODULES.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{module}"), name)
+
 
 __all__ = [
     "CovarianceComparison",

@@ -30,13 +30,16 @@ import dataclasses
 import enum
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from odocov.angles import wrap_angle
-from odocov.montecarlo.sampling import Samples, symmetric_root
 from odocov.stats import chi2_quantile
+
+if TYPE_CHECKING:  # the draws' module is imported when runs are drawn
+    from odocov.montecarlo.sampling import Samples
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -151,6 +154,8 @@ def sampled_fix_tests(
     Returns:
         The tests, one per fix.
     """
+    from odocov.montecarlo.sampling import symmetric_root
+
     ref = np.asarray(reference, dtype=np.float64).reshape(-1, 3)
     c_fix = np.asarray(cov_fix, dtype=np.float64).reshape(-1, 3, 3)
     at = np.asarray(steps, dtype=np.intp).reshape(-1)

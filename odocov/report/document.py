@@ -19,21 +19,13 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from odocov import __version__
 from odocov.ellipse import Ellipse, confidence_ellipse
 from odocov.joint import StackedTest
-from odocov.montecarlo import (
-    CovarianceComparison,
-    Envelope,
-    MonteCarloRun,
-    Normality,
-    Point,
-    SampledFixes,
-)
 from odocov.params import DEFAULT_EFFECTS, PARAMETER_KEYS, EffectName
 from odocov.propagation import Method
 from odocov.propagation.sigma import Linearisation
@@ -49,6 +41,16 @@ from odocov.verify import (
     SameRobot,
     VerifyResult,
 )
+
+if TYPE_CHECKING:  # the Monte Carlo modules are imported by the command that runs one
+    from odocov.montecarlo import (
+        CovarianceComparison,
+        Envelope,
+        MonteCarloRun,
+        Normality,
+        Point,
+        SampledFixes,
+    )
 
 __all__ = [
     "clean",

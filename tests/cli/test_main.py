@@ -106,6 +106,17 @@ def test_a_one_log_verify_with_every_report_imports_no_scipy(tmp_path: Path) -> 
     assert "scipy" not in top_level(modules)
 
 
+def test_a_plain_verify_imports_no_monte_carlo_and_no_masked_arrays() -> None:
+    """A verify of the sigma method needs only the Monte Carlo endpoint test's types, and
+    numpy.ma (8-12 ms) comes with numpy.unique's first call without return_inverse."""
+    modules = imported("-m", "odocov", "verify", SAMPLES / "fb_2m", "--params", ROBOT_TOML)
+    assert "odocov.montecarlo.endpoint" in modules
+    assert not modules & {
+        "odocov.montecarlo.run", "odocov.montecarlo.compare", "odocov.montecarlo.sampling",
+        "odocov.montecarlo.kernel", "numpy.ma", "logging", "concurrent.futures",
+    }  # fmt: skip
+
+
 @pytest.mark.parametrize("command", ["replay", "info"])
 def test_a_bag_needs_no_table_parser_and_no_plots(command: str) -> None:
     log = SAMPLES / "formats" / "curve_90_mcap" / "run.mcap"
