@@ -47,6 +47,7 @@ import numpy as np
 import numpy.typing as npt
 
 from odocov._arrays import readonly_copy
+from odocov._heap import pad_heaps
 from odocov.angles import wrap_angle
 from odocov.ellipse import Ellipse, confidence_ellipse
 from odocov.errors import LogFormatError
@@ -615,6 +616,7 @@ def begin_check(
 
 def propagate_checks(pending: Sequence[PendingCheck]) -> None:
     """Propagate the runs that wait for it, those of one robot and scheme in one stack."""
+    pad_heaps()  # a stack's temporaries are megabytes: no page faults for each again
     groups: dict[tuple[int, tuple[EffectName, ...], Integration], list[PendingCheck]] = {}
     for item in pending:
         if item.run is not None:
