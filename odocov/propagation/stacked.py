@@ -31,7 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from odocov.params import RobotParams
-from odocov.propagation import Method, Propagation
+from odocov.propagation import BlockPropagation, Method, Propagation
 from odocov.propagation._blocks import Reckoning, outer_sum
 from odocov.propagation.exact import ExactState, exact_chunk
 from odocov.propagation.kinematics import (
@@ -90,8 +90,10 @@ def propagate_stacked(
 
     Each is :meth:`odocov.propagation.BlockPropagation.finish` of the run alone
     (``method=Method.SIGMA``, the same parameters and scheme, its counts fed with its
-    ``keep``), bit for bit.
+    ``keep``), bit for bit; a single run is propagated so.
     """
+    if len(runs) == 1:  # nothing to stack with: the form for one run is the faster
+        return [_alone(runs[0], params, integration)]
     out: list[Propagation | None] = [None] * len(runs)
     groups: dict[tuple[int, ...], list[int]] = defaultdict(list)
     for i, key in enumerate(_series_keys(runs, params, integration)):
@@ -113,6 +115,15 @@ def propagate_stacked(
                 out[i] = prop
             first = stop
     return [p for p in out if p is not None]
+
+
+def _alone(run: StackedRun, params: RobotParams, integration: Integration) -> Propagation:
+    """One run propagated as :class:`BlockPropagation` does (the same numbers)."""
+    prop = BlockPropagation(
+        params, method=Method.SIGMA, integration=integration, pose0=run.pose0, cov0=run.cov0
+    )
+    prop.add(run.n_right, run.n_left, run.keep)
+    return prop.finish()
 
 
 def _padded(runs: Sequence[StackedRun]) -> tuple[FloatArray, FloatArray]:
