@@ -8,7 +8,9 @@ and the steps are propagated (:class:`odocov.propagation.BlockPropagation`) toge
 with the sigma points of the linearisation check. Only the poses asked for are kept, so
 the memory a replay needs is a constant (a few blocks of 65536 steps) plus those poses,
 whether the log is in memory or read block by block (:class:`odocov.log.WheelStream`);
-the numbers are the same either way.
+the numbers are the same either way. A short log can instead be read whole into its
+steps (:func:`read_short`) and propagated in a stack with others
+(:mod:`odocov.propagation.stacked`), again with the same numbers.
 """
 
 from __future__ import annotations

@@ -3,7 +3,8 @@
 :func:`run_in_processes` is the process pool (any picklable work, results in input
 order, progress reported). :func:`verify_paths` is the one way odocov verifies a
 set: it expands the paths into logs (:func:`odocov.io.find_logs`), reads and checks
-every log (:func:`odocov.io.read_log`, :func:`odocov.verify.check_run`) in worker
+every log (:func:`odocov.io.read_log`, :func:`odocov.verify.check_run`; a batch of
+short logs is propagated in stacks, :func:`odocov.verify.propagate_checks`) in worker
 processes, and gathers the runs with their set statistics
 (:func:`odocov.verify.summarize`). A log that cannot be read or checked costs only
 itself -- whatever went wrong: the reader, numbers that are not finite, an

@@ -28,8 +28,11 @@ reported as a copy and counted once.
 
 Everything here works on in-memory :class:`~odocov.log.Log` objects and returns
 frozen dataclasses: :func:`check_run` checks one run, :func:`summarize` gathers
-runs into a set. Reading a set of logs from disk in parallel is
-:func:`odocov.runner.verify_paths`; rendering lives in :mod:`odocov.report`.
+runs into a set. Many short runs are checked faster together: :func:`begin_check` reads
+each, :func:`propagate_checks` propagates them in stacks
+(:mod:`odocov.propagation.stacked`) and :meth:`PendingCheck.finish` makes each check,
+with the numbers check_run gives, bit for bit. Reading a set of logs from disk in
+parallel is :func:`odocov.runner.verify_paths`; rendering lives in :mod:`odocov.report`.
 """
 
 from __future__ import annotations
