@@ -25,22 +25,17 @@ does.
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import dataclasses
 import functools
-import multiprocessing
 import os
-import pickle
 import signal
 import sys
 import traceback
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from multiprocessing.connection import Connection, wait
-from multiprocessing.process import BaseProcess
 from pathlib import Path
-from typing import Any, Generic, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 import numpy as np
 
@@ -63,6 +58,10 @@ from odocov.verify import (
     propagate_checks,
     summarize,
 )
+
+if TYPE_CHECKING:  # the pool's modules are imported when it starts (not for one process)
+    from multiprocessing.connection import Connection
+    from multiprocessing.process import BaseProcess
 
 __all__ = [
     "MAX_BATCH",
@@ -170,6 +169,8 @@ def _die_with_parent(parent_pid: int) -> None:
     """Ask the kernel to kill this process when its parent goes (Linux), and check it is there."""
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
+            import ctypes
+
             libc = ctypes.CDLL(None, use_errno=True)
             libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
     if os.getppid() != parent_pid:  # the parent went before the request was made
@@ -225,6 +226,8 @@ def _worker_main(
 
 def _picklable(outcomes: list[tuple[Any, ...]]) -> list[tuple[Any, ...]]:
     """The outcomes up to the first that cannot be pickled, which becomes an error."""
+    import pickle
+
     kept: list[tuple[Any, ...]] = []
     for outcome in outcomes:
         try:
@@ -290,6 +293,8 @@ def _death(process: BaseProcess) -> str:
 def _context() -> Any:
     """Fork where it is safe and cheap (Linux): workers start in milliseconds, imports done."""
     method = "fork" if sys.platform.startswith("linux") else "spawn"
+    import multiprocessing
+
     return multiprocessing.get_context(method)
 
 
@@ -343,6 +348,8 @@ def run_in_processes(
                 for i, outcome in zip(batch, work_batch([items[i] for i in batch]), strict=True):
                     finished(i, outcome)
         return [results[i] for i in range(len(items))]
+
+    from multiprocessing.connection import wait  # the pool's (one process needs none)
 
     context = _context()
     count = min(jobs, len(items))

@@ -312,8 +312,23 @@ class SigmaPropagator(ExactPropagator):
 
 # --- when first order is not enough ----------------------------------------------------
 
-#: Gauss-Legendre nodes and weights on [-1, 1] for :func:`ellipse_coverage`.
-_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(96)
+#: Gauss-Legendre nodes of :func:`ellipse_coverage` on [-1, 1].
+_GL_POINTS = 96
+
+
+@functools.cache
+def _gauss_legendre() -> tuple[FloatArray, FloatArray]:
+    """The Gauss-Legendre nodes and weights on [-1, 1] (made at the first coverage: with
+    numpy.polynomial's import they cost 9 ms, which a process that checks nothing need
+    not pay)."""
+    from numpy.polynomial.legendre import leggauss
+
+    nodes, weights = leggauss(_GL_POINTS)
+    nodes.setflags(write=False)
+    weights.setflags(write=False)
+    return nodes, weights
+
+
 #: Directions around the disc of the three-dimensional case (periodic trapezoid rule).
 _TURNS = 64
 #: The outer integral of the two-dimensional case stops this many standard deviations out.
@@ -378,7 +393,7 @@ def _disc(r: float) -> tuple[FloatArray, FloatArray]:
     """The nodes of the disc of radius r of the three-dimensional case: rho = r sin t over
     [0, r] (d rho = r cos t dt) and the half width r cos t of the ball along the narrowest
     axis there, 96 each (the directions around each circle: :func:`_turns`)."""
-    t = 0.25 * math.pi * (1.0 + _GL_NODES)
+    t = 0.25 * math.pi * (1.0 + _gauss_legendre()[0])
     rho, half_width = r * np.sin(t), r * np.cos(t)
     for arr in (rho, half_width):
         arr.setflags(write=False)
@@ -454,6 +469,7 @@ def ellipse_coverages(
     sd = np.sqrt(np.maximum(mu, 0.0))
     cc = (vectors.transpose(0, 2, 1) @ centre[:, :, None])[:, :, 0]
     r = math.sqrt(limit)
+    nodes, weights = _gauss_legendre()
     value = np.empty(rows.shape[0])
     still = sd[:, -1] == 0.0  # no spread at all: the centre is inside or not
     value[still] = ((cc[still] ** 2).sum(axis=1) <= limit).astype(np.float64)
@@ -463,12 +479,12 @@ def ellipse_coverages(
         lo = np.maximum(-r, cc[:, 1] - _TAIL_SD * sd[:, 1])
         hi = np.minimum(r, cc[:, 1] + _TAIL_SD * sd[:, 1])
         t_lo, t_hi = np.arcsin(np.clip(lo / r, -1.0, 1.0)), np.arcsin(np.clip(hi / r, -1.0, 1.0))
-        t = (0.5 * (t_hi + t_lo))[:, None] + (0.5 * (t_hi - t_lo))[:, None] * _GL_NODES
+        t = (0.5 * (t_hi + t_lo))[:, None] + (0.5 * (t_hi - t_lo))[:, None] * nodes
         w, half_width = r * np.sin(t), r * np.cos(t)
         integrand = _gauss(w, cc[:, 1:2], sd[:, 1:2])
         integrand *= _between(half_width, cc[:, 0:1], sd[:, 0:1])
         integrand *= half_width
-        inner = 0.5 * (t_hi - t_lo) * np.sum(_GL_WEIGHTS * integrand, axis=1)
+        inner = 0.5 * (t_hi - t_lo) * np.sum(weights * integrand, axis=1)
         value[spread] = np.where(lo >= hi, 0.0, inner)
     else:
         rho, half_width = _disc(r)
@@ -476,7 +492,7 @@ def ellipse_coverages(
         density = _ring_densities(rho, (cc[:, 1], cc[:, 2]), (sd_mid, sd[:, 2]))
         ring = density * (2.0 * math.pi / _TURNS)  # integral over phi at each rho
         integrand = ring * _between(half_width, cc[:, 0:1], sd[:, 0:1]) * rho * half_width
-        value[spread] = 0.25 * math.pi * np.sum(_GL_WEIGHTS * integrand, axis=1)
+        value[spread] = 0.25 * math.pi * np.sum(weights * integrand, axis=1)
     out[rows] = value
     return out
 
