@@ -355,6 +355,12 @@ def _gauss(w: FloatArray, centre: FloatArray, sd: FloatArray) -> FloatArray:
     return np.asarray(np.exp(-0.5 * ((w - centre) / sd) ** 2) / (sd * math.sqrt(2.0 * math.pi)))
 
 
+#: Poses whose ring densities are summed at a time: their 96 x 64 points make arrays of
+#: 1.5 MB, which stay in the cache (1000 poses: 50 ms in chunks of 16 to 64, 163 ms in
+#: chunks of 250 the first time, 39 ms after, in a fresh process).
+_RING_CHUNK = 32
+
+
 def _ring_densities(
     rho: FloatArray, c: tuple[FloatArray, FloatArray], sd: tuple[FloatArray, FloatArray]
 ) -> FloatArray:
@@ -489,7 +495,11 @@ def ellipse_coverages(
     else:
         rho, half_width = _disc(r)
         sd_mid = np.maximum(sd[:, 1], 1e-3 * sd[:, 2])  # a flat distribution, as a very thin one
-        density = _ring_densities(rho, (cc[:, 1], cc[:, 2]), (sd_mid, sd[:, 2]))
+        density = np.empty((cc.shape[0], rho.shape[0]))
+        for k in range(0, cc.shape[0], _RING_CHUNK):  # a chunk's points stay in the cache
+            part = slice(k, k + _RING_CHUNK)
+            middle = (cc[part, 1], cc[part, 2])
+            density[part] = _ring_densities(rho, middle, (sd_mid[part], sd[part, 2]))
         ring = density * (2.0 * math.pi / _TURNS)  # integral over phi at each rho
         integrand = ring * _between(half_width, cc[:, 0:1], sd[:, 0:1]) * rho * half_width
         value[spread] = 0.25 * math.pi * np.sum(weights * integrand, axis=1)
