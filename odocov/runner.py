@@ -77,6 +77,15 @@ __all__ = [
 T = TypeVar("T")
 R = TypeVar("R")
 
+#: ``work_batch(items, done)``: the results of the items, calling ``done(j)`` as each is
+#: finished (:func:`run_in_processes`).
+BatchWork = Callable[[list[T], Callable[[int], None]], list[R]]
+
+
+def _ignore(_: int) -> None:
+    """A worker's ``done``: its batch's results go to the parent in one message."""
+
+
 #: Called as ``on_progress(done, total)`` after every item (verify_paths also calls it
 #: once with done = 0 when the logs are known).
 Progress = Callable[[int, int], None]
@@ -180,7 +189,7 @@ def _die_with_parent(parent_pid: int) -> None:
 def _worker_main(
     conn: Connection,
     work: Callable[[Any], Any],
-    work_batch: Callable[[list[Any]], list[Any]] | None,
+    work_batch: BatchWork[Any, Any] | None,
     items: Sequence[Any],
     parent_pid: int,
 ) -> None:
@@ -209,7 +218,7 @@ def _worker_main(
         outcomes: list[tuple[Any, ...]] = []
         if work_batch is not None:
             try:
-                outcomes = [("ok", r) for r in work_batch([items[i] for i in batch])]
+                outcomes = [("ok", r) for r in work_batch([items[i] for i in batch], _ignore)]
             except Exception as err:
                 outcomes = [("error", err, traceback.format_exc())]
         for i in batch if work_batch is None else ():
@@ -246,7 +255,7 @@ class _Worker(Generic[T]):
         self,
         context: Any,
         work: Callable[[T], Any],
-        work_batch: Callable[[list[T]], list[Any]] | None,
+        work_batch: BatchWork[T, Any] | None,
         items: Sequence[T],
     ) -> None:
         here, there = context.Pipe()
@@ -304,7 +313,7 @@ def run_in_processes(
     jobs: int,
     on_progress: Progress | None = None,
     on_crash: Callable[[T, str], R] | None = None,
-    work_batch: Callable[[list[T]], list[R]] | None = None,
+    work_batch: BatchWork[T, R] | None = None,
 ) -> list[R]:
     """``work`` applied to every item, in ``jobs`` processes, the results in item order.
 
@@ -326,8 +335,10 @@ def run_in_processes(
             and a sentence saying how the worker died; the other items go on in a new
             worker. None raises :class:`WorkerDied` instead.
         work_batch: ``[work(item) for item in batch]`` in one call, where that costs
-            less (verify propagates short logs in stacks); each batch of a worker, and
-            the items in batches of :data:`SERIAL_BATCH` in this process, go through it.
+            less (verify propagates short logs in stacks), calling ``done(j)`` as each
+            item j of the batch is finished (for the progress in this process); each
+            batch of a worker, and the items in batches of :data:`SERIAL_BATCH` in this
+            process, go through it.
 
     Raises:
         WorkerDied: a worker died on an item and ``on_crash`` is None.
@@ -344,9 +355,18 @@ def run_in_processes(
             for i, item in enumerate(items):
                 finished(i, work(item))
         else:
-            for batch in _batches(len(items), 1, SERIAL_BATCH):
-                for i, outcome in zip(batch, work_batch([items[i] for i in batch]), strict=True):
-                    finished(i, outcome)
+            done = 0
+
+            def one_done(_: int) -> None:
+                nonlocal done
+                done += 1
+                if on_progress is not None:
+                    on_progress(done, len(items))
+
+            for first in range(0, len(items), SERIAL_BATCH):
+                batch = range(first, min(first + SERIAL_BATCH, len(items)))
+                outcomes = work_batch([items[i] for i in batch], one_done)
+                results.update(zip(batch, outcomes, strict=True))
         return [results[i] for i in range(len(items))]
 
     from multiprocessing.connection import wait  # the pool's (one process needs none)
@@ -442,17 +462,18 @@ class _Task:
 
 def _verify_one(task: _Task) -> RunCheck | LogFailure:
     """Read and check one log; any error becomes a LogFailure (unless debugging)."""
-    return _verify_batch([task])[0]
+    return _verify_batch([task], _ignore)[0]
 
 
-def _verify_batch(tasks: list[_Task]) -> list[RunCheck | LogFailure]:
+def _verify_batch(tasks: list[_Task], done: Callable[[int], None]) -> list[RunCheck | LogFailure]:
     """Read and check logs, the short ones' propagations in stacks
     (:func:`odocov.verify.propagate_checks`); each log's errors are its own.
 
     Numbers that are not finite -- in the log or in the results -- are errors of this
     log (:mod:`odocov.guard`); numpy's floating-point warnings are silenced (the
     results are checked instead) and other warnings become notes of the run. A log that
-    waits for a stack is all that is held: a log that is not stacked is checked at once.
+    waits for a stack is all that is held: a log that is not stacked is checked at once
+    (and ``done`` is told so at once, for the progress).
     """
     out: list[RunCheck | LogFailure | None] = [None] * len(tasks)
     waiting: list[tuple[int, PendingCheck, list[str]]] = []
@@ -464,17 +485,20 @@ def _verify_batch(tasks: list[_Task]) -> list[RunCheck | LogFailure]:
             out[i] = _finish(task, begun, notes)
         else:
             waiting.append((i, begun, notes))
+            continue
+        done(i)
     try:
         with np.errstate(all="ignore"):
             propagate_checks([pending for _, pending, _ in waiting])
     except Exception:  # unexpected: each log alone, so that only the one at fault fails
         for i, pending, _ in waiting:
-            done, _ = _attempt(tasks[i], functools.partial(propagate_checks, [pending]))
-            if isinstance(done, LogFailure):
-                out[i] = done
+            alone, _ = _attempt(tasks[i], functools.partial(propagate_checks, [pending]))
+            if isinstance(alone, LogFailure):
+                out[i] = alone
     for i, pending, notes in waiting:
         if out[i] is None:
             out[i] = _finish(tasks[i], pending, notes)
+        done(i)
     return [o for o in out if o is not None]
 
 

@@ -25,6 +25,7 @@ from odocov.io import read_log
 from odocov.io.bag.writer import write_bag
 from odocov.io.tables import write_run
 from odocov.propagation import Method
+from odocov.propagation.stacked import MAX_STEPS
 from odocov.report.document import verify_document
 from odocov.runner import WorkerDied, run_in_processes, verify_paths
 from odocov.simulate import parse_path, simulate_run
@@ -36,7 +37,9 @@ from odocov.verify import (
     propagate_checks,
     summarize,
 )
-from tests.vehicles import SEED_VEHICLE
+from tests.vehicles import REPO, SEED_VEHICLE
+
+SAMPLES = REPO / "sample_logs"
 
 PARAMS = SEED_VEHICLE
 RUNS = 6
@@ -227,6 +230,25 @@ def test_progress_counts_every_log(logs: list[Path], bad: dict[str, Path], jobs:
         [*logs[:3], bad["missing"]], PARAMS, jobs=jobs, on_progress=lambda *c: calls.append(c)
     )
     assert calls == [(0, 3), (1, 3), (2, 3), (3, 3)]  # the missing path is no work
+
+
+def test_a_log_not_stacked_counts_at_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """In one process, logs go in batches whose short logs wait for their stack; a long
+    log is checked as it comes, and the progress says so before the stack is made."""
+    long_log, short_log = SAMPLES / "fb_4m", SAMPLES / "fb_2m"  # 1335 and 669 rows
+    assert len(read_log(long_log).wheels) > MAX_STEPS
+    calls: list[tuple[int, int]] = []
+    at_stack: list[list[tuple[int, int]]] = []
+
+    def propagate_seen(pending: list[PendingCheck]) -> None:
+        at_stack.append(list(calls))
+        propagate_checks(pending)
+
+    monkeypatch.setattr(runner, "propagate_checks", propagate_seen)
+    paths = [long_log, short_log, SAMPLES / "curve_90"]
+    verify_paths(paths, PARAMS, jobs=1, on_progress=lambda *c: calls.append(c))
+    assert calls == [(0, 3), (1, 3), (2, 3), (3, 3)]
+    assert at_stack == [[(0, 3), (1, 3)]]  # the long log counted, the two short ones not
 
 
 @pytest.mark.parametrize(
