@@ -419,8 +419,13 @@ def ellipse_coverage(
     difference of normal distribution functions). With rho = r sin t the square root at
     the edge does not spoil Gauss-Legendre quadrature (96 nodes); in the plane the outer
     integral runs within 9 standard deviations of the centre, in space over the disc in
-    polar coordinates (64 directions). About 1e-10 for distributions of the ellipse's
-    size; rough for distributions much narrower than it.
+    polar coordinates (64 directions), or, for a distribution whose middle axis is below
+    a quarter of the radius, over the box of 9 standard deviations around its centre cut
+    by the disc (96 x 96 nodes: the disc's fixed nodes cannot follow a narrow peak, and
+    gave probabilities above 1 at a hundredth of the radius). About 1e-10 for
+    distributions of the ellipse's size; against 400 000 samples, within a few times
+    their error down to a hundredth of the radius, and to about 5e-3 at a few
+    thousandths (where the narrowest axis's probability is a step along a chord).
 
     Args:
         ellipse_cov: (d, d) E, positive definite, d = 2 or 3.
@@ -493,6 +498,9 @@ def ellipse_coverages(
         inner = 0.5 * (t_hi - t_lo) * np.sum(weights * integrand, axis=1)
         value[spread] = np.where(lo >= hi, 0.0, inner)
     else:
+        narrow = sd[:, 1] < _NARROW * r  # the narrower of the two axes of the disc
+        value[np.flatnonzero(spread)[narrow]] = _ball_by_box(cc[narrow], sd[narrow], r)
+        sd, cc = sd[~narrow], cc[~narrow]
         rho, half_width = _disc(r)
         sd_mid = np.maximum(sd[:, 1], 1e-3 * sd[:, 2])  # a flat distribution, as a very thin one
         density = np.empty((cc.shape[0], rho.shape[0]))
@@ -502,9 +510,50 @@ def ellipse_coverages(
             density[part] = _ring_densities(rho, middle, (sd_mid[part], sd[part, 2]))
         ring = density * (2.0 * math.pi / _TURNS)  # integral over phi at each rho
         integrand = ring * _between(half_width, cc[:, 0:1], sd[:, 0:1]) * rho * half_width
-        value[spread] = 0.25 * math.pi * np.sum(weights * integrand, axis=1)
+        value[np.flatnonzero(spread)[~narrow]] = (
+            0.25 * math.pi * np.sum(weights * integrand, axis=1)
+        )
     out[rows] = value
     return out
+
+
+#: Below this share of the ball's radius, the middle standard deviation of a distribution
+#: in space (the narrower of the disc's two axes) makes it too narrow for the disc's fixed
+#: nodes (at a tenth of the radius they are off by several times the error of 200 000
+#: samples, at a hundredth they give probabilities above 1): :func:`_ball_by_box` takes it.
+_NARROW = 0.25
+
+
+def _ball_by_box(cc: FloatArray, sd: FloatArray, r: float) -> FloatArray:
+    """P(|w| <= r) for w ~ N(cc, diag(sd^2)) in space (each (L, 3), sd increasing) for
+    distributions much narrower than the ball: over the box of +-9 standard deviations
+    of the two wider axes around the centre, cut by the disc, Gauss-Legendre in w1 = r
+    sin t1 and, along each such chord, in w2 = rho sin t2 (rho = r cos t1, the square
+    roots at the edges so smoothed), times the exact P along the narrowest axis."""
+    nodes, weights = _gauss_legendre()
+    c0, c1, c2 = cc[:, 0], cc[:, 1], cc[:, 2]
+    s0, s1 = sd[:, 0], np.maximum(sd[:, 1], 1e-3 * sd[:, 2])
+    s2 = sd[:, 2]
+    lo1 = np.maximum(-r, c1 - _TAIL_SD * s1)
+    hi1 = np.minimum(r, c1 + _TAIL_SD * s1)
+    a_lo, a_hi = np.arcsin(np.clip(lo1 / r, -1.0, 1.0)), np.arcsin(np.clip(hi1 / r, -1.0, 1.0))
+    t1 = (0.5 * (a_hi + a_lo))[:, None] + (0.5 * (a_hi - a_lo))[:, None] * nodes  # (L, n)
+    w1, chord = r * np.sin(t1), r * np.cos(t1)  # the chord's half length at w1
+    lo2 = np.maximum(-chord, (c2 - _TAIL_SD * s2)[:, None])
+    hi2 = np.minimum(chord, (c2 + _TAIL_SD * s2)[:, None])
+    safe = np.where(chord > 0.0, chord, 1.0)
+    b_lo = np.arcsin(np.clip(lo2 / safe, -1.0, 1.0))
+    b_hi = np.arcsin(np.clip(hi2 / safe, -1.0, 1.0))
+    t2 = (0.5 * (b_hi + b_lo))[..., None] + (0.5 * (b_hi - b_lo))[..., None] * nodes
+    w2, depth = chord[..., None] * np.sin(t2), chord[..., None] * np.cos(t2)  # (L, n, n)
+    inner = _gauss(w2, c2[:, None, None], s2[:, None, None])
+    inner *= _between(depth, c0[:, None, None], s0[:, None, None])
+    inner *= depth  # d w2 = depth d t2
+    along = 0.5 * (b_hi - b_lo) * np.sum(weights * inner, axis=2)
+    along = np.where((lo2 < hi2) & (chord > 0.0), along, 0.0)
+    outer = _gauss(w1, c1[:, None], s1[:, None]) * along * chord  # d w1 = chord d t1
+    total = 0.5 * (a_hi - a_lo) * np.sum(weights * outer, axis=1)
+    return np.asarray(np.where(lo1 < hi1, total, 0.0), dtype=np.float64)
 
 
 @dataclass(frozen=True)

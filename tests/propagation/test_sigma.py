@@ -304,6 +304,36 @@ def test_ellipse_coverage_against_monte_carlo() -> None:
     assert ellipse_coverage(e3, m3, cov3, q3) == pytest.approx(share, abs=5 * se + 1e-6)
 
 
+@pytest.mark.parametrize("width", [0.2, 0.05, 0.01, 0.004])
+def test_ellipsoid_coverage_of_narrow_distributions(width: float) -> None:
+    """A distribution in space much narrower than the ellipsoid (its widest axis, or its
+    two narrower ones beside a wide one, a given share of the radius), tilted, its
+    centre inside, on the surface and outside: the share of 400 000 samples, within 5
+    standard errors (the fixed polar nodes gave 3.44 at a hundredth of the radius)."""
+    rng = np.random.default_rng(int(width * 1e4))
+    q = chi2_quantile(0.95, 3)
+    r = math.sqrt(q)
+    e = np.diag([1.0, 2.0, 0.5])  # whitened inside: the ball of radius r
+    root = np.linalg.cholesky(e)
+    for place, ridge in ((0.5, False), (1.0, False), (1.0, True), (1.02, False), (0.3, True)):
+        a = rng.normal(size=(3, 3))
+        c = a @ a.T
+        c *= (width * r) ** 2 / np.max(np.linalg.eigvalsh(c))  # in the ball's units
+        if ridge:  # one axis as wide as the ball, two narrow
+            axis = np.linalg.qr(a)[0][:, 0]
+            c += 0.8 * r * r * np.outer(axis, axis)
+        direction = rng.normal(size=3)
+        m = direction / np.linalg.norm(direction) * place * r
+        mean, cov = root @ m, root @ c @ root.T  # back to the ellipsoid's coordinates
+        z = rng.multivariate_normal(mean, cov, size=400_000)
+        share = float(np.mean(np.einsum("ni,ij,nj->n", z, np.linalg.inv(e), z) <= q))
+        se = math.sqrt(max(share * (1.0 - share), 1e-6) / z.shape[0])
+        got = ellipse_coverage(e, mean, cov, q)
+        assert 0.0 <= got <= 1.0 + 1e-12
+        own = 5e-3 if width < 0.01 else 0.0  # the quadrature's own error (its docstring)
+        assert got == pytest.approx(share, abs=5 * se + own)
+
+
 def test_check_linearisation_flags() -> None:
     cov = np.diag([4e-4, 1e-6, 1e-4])
     same = check_linearisation(Comparison(cov, cov, np.zeros(3)))
