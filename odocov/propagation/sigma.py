@@ -499,8 +499,9 @@ def ellipse_coverages(
         value[spread] = np.where(lo >= hi, 0.0, inner)
     else:
         narrow = sd[:, 1] < _NARROW * r  # the narrower of the two axes of the disc
-        value[np.flatnonzero(spread)[narrow]] = _ball_by_box(cc[narrow], sd[narrow], r)
-        sd, cc = sd[~narrow], cc[~narrow]
+        if np.any(narrow):
+            value[np.flatnonzero(spread)[narrow]] = _ball_by_box(cc[narrow], sd[narrow], r)
+            sd, cc = sd[~narrow], cc[~narrow]
         rho, half_width = _disc(r)
         sd_mid = np.maximum(sd[:, 1], 1e-3 * sd[:, 2])  # a flat distribution, as a very thin one
         density = np.empty((cc.shape[0], rho.shape[0]))
