@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import numpy.typing as npt
 
@@ -13,23 +15,25 @@ def readonly_copy(a: npt.ArrayLike) -> npt.NDArray[np.float64]:
     return arr
 
 
+def _distinct(values: npt.NDArray[Any]) -> npt.NDArray[Any]:
+    """The values of a 1-D array, sorted, each once."""
+    values = np.sort(values)
+    if values.size:
+        values = values[np.concatenate(([True], values[1:] != values[:-1]))]
+    return values
+
+
 def unique_indices(a: npt.ArrayLike) -> npt.NDArray[np.intp]:
     """The distinct values of integer indices, increasing: ``numpy.unique`` by sorting
     (numpy 2's hash-based ``unique`` of integers took 0.8 s for 10^6 indices, a sort
     0.01 s)."""
-    values = np.sort(np.asarray(a, dtype=np.intp).reshape(-1))
-    if values.size:
-        values = values[np.concatenate(([True], values[1:] != values[:-1]))]
-    return values
+    return _distinct(np.asarray(a, dtype=np.intp).reshape(-1))
 
 
 def distinct_sorted(a: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """The distinct values of finite numbers, increasing: ``numpy.unique`` without its
     first call's import of ``numpy.ma`` (8-12 ms, for every process that verifies)."""
-    values = np.sort(np.asarray(a, dtype=np.float64).reshape(-1))
-    if values.size:
-        values = values[np.concatenate(([True], values[1:] != values[:-1]))]
-    return values
+    return _distinct(np.asarray(a, dtype=np.float64).reshape(-1))
 
 
 def step_indices(at: npt.ArrayLike | None, steps: int) -> npt.NDArray[np.intp]:
