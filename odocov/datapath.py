@@ -34,7 +34,7 @@ from odocov.propagation import (
     SigmaReckoning,
 )
 from odocov.propagation.sigma import Comparison
-from odocov.propagation.stacked import MAX_STEPS, StackedRun
+from odocov.propagation.stacked import MAX_STEPS, StackedRun, propagate_alone
 from odocov.wheels import count_blocks
 
 FloatArray = npt.NDArray[np.float64]
@@ -357,8 +357,6 @@ def read_short(
     keep = np.concatenate(keeps)
     if n_right.shape[0] and keep[0] >= 1:
         return ShortRun(reading, StackedRun(n_right, n_left, keep, pose0, cov0), None)
-    run = BlockPropagation(  # no steps, or X_0 kept: alone (the same numbers)
-        params, method=Method.SIGMA, integration=integration, pose0=pose0, cov0=cov0
-    )
-    run.add(n_right, n_left, keep)
-    return ShortRun(reading, None, run.finish())
+    # no steps, or X_0 kept: alone (the same numbers)
+    alone = propagate_alone(n_right, n_left, keep, pose0, cov0, params, integration)
+    return ShortRun(reading, None, alone)

@@ -47,7 +47,7 @@ from odocov.propagation.sigma import _moments, sigma_points
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.intp]
 
-__all__ = ["MAX_STEPS", "StackedRun", "propagate_stacked"]
+__all__ = ["MAX_STEPS", "StackedRun", "propagate_alone", "propagate_stacked"]
 
 #: The longest run stacked: one block of the exact recursion and of the sigma points'
 #: reckoning, in the row-by-row form (longer runs take the anchored one).
@@ -93,7 +93,12 @@ def propagate_stacked(
     ``keep``), bit for bit; a single run is propagated so.
     """
     if len(runs) == 1:  # nothing to stack with: the form for one run is the faster
-        return [_alone(runs[0], params, integration)]
+        run = runs[0]
+        return [
+            propagate_alone(
+                run.n_right, run.n_left, run.keep, run.pose0, run.cov0, params, integration
+            )
+        ]
     out: list[Propagation | None] = [None] * len(runs)
     groups: dict[tuple[int, ...], list[int]] = defaultdict(list)
     for i, key in enumerate(_series_keys(runs, params, integration)):
@@ -117,12 +122,22 @@ def propagate_stacked(
     return [p for p in out if p is not None]
 
 
-def _alone(run: StackedRun, params: RobotParams, integration: Integration) -> Propagation:
-    """One run propagated as :class:`BlockPropagation` does (the same numbers)."""
+def propagate_alone(
+    n_right: FloatArray,
+    n_left: FloatArray,
+    keep: IndexArray,
+    pose0: FloatArray,
+    cov0: FloatArray,
+    params: RobotParams,
+    integration: Integration,
+) -> Propagation:
+    """One run's sigma-method propagation at the poses ``keep`` (increasing, 0..n),
+    by :class:`BlockPropagation`: what a stack gives the run, and what a run that no
+    stack takes (no steps, or X_0 kept) is given."""
     prop = BlockPropagation(
-        params, method=Method.SIGMA, integration=integration, pose0=run.pose0, cov0=run.cov0
+        params, method=Method.SIGMA, integration=integration, pose0=pose0, cov0=cov0
     )
-    prop.add(run.n_right, run.n_left, run.keep)
+    prop.add(n_right, n_left, keep)
     return prop.finish()
 
 
