@@ -581,13 +581,13 @@ class PendingCheck:
 
     def finish(self) -> RunCheck:
         """The check of the run (after :func:`propagate_checks`)."""
-        if self._result is None:
-            if self.run is not None:
-                raise ValueError("the run has not been propagated (propagate_checks)")
-            self.propagated(None)
-        if self._result is None:
+        if self._result is None and self.run is not None:
             raise ValueError("the run has not been propagated (propagate_checks)")
-        return _checked(self, self._result, self._linearisation)
+        result = self.propagated(None)
+        linearisation = self._linearisation
+        if linearisation is None:  # not made with a stack's
+            linearisation = result.linearisation(self._check_cov, self.confidence)
+        return _checked(self, result, linearisation)
 
     @property
     def _check_cov(self) -> FloatArray:
@@ -639,9 +639,9 @@ def propagate_checks(pending: Sequence[PendingCheck]) -> None:
                 item._linearisation = linearisation
 
 
-def _checked(plan: PendingCheck, result: Replay, linearisation: Linearisation | None) -> RunCheck:
-    """The check of a run from its replay (the second part of :func:`check_run`), and its
-    linearisation check if made already."""
+def _checked(plan: PendingCheck, result: Replay, linearisation: Linearisation) -> RunCheck:
+    """The check of a run from its replay and its linearisation check (the second part
+    of :func:`check_run`)."""
     log, compared, known = plan.log, plan._compared, plan._known
     fixes = log.fixes
     fix_t = fixes.t_s
@@ -694,11 +694,7 @@ def _checked(plan: PendingCheck, result: Replay, linearisation: Linearisation | 
         confidence=confidence,
         start=result.start,
         fixes=series,
-        linearisation=(
-            result.linearisation(cov_fix[-1], confidence)
-            if linearisation is None
-            else linearisation
-        ),
+        linearisation=linearisation,
         track_t_s=readonly_copy(track_t),
         track_pose=readonly_copy(track_pose),
         track_cov=readonly_copy(track_cov),
