@@ -168,9 +168,9 @@ class _RemoteTraceback(Exception):
         return str(self.args[0])
 
 
-def _batches(count: int, workers: int, most: int = MAX_BATCH) -> list[range]:
-    """Consecutive index ranges covering range(count): a quarter of a share, at most ``most``."""
-    size = max(1, min(most, -(-count // (4 * workers))))
+def _batches(count: int, workers: int) -> list[range]:
+    """Consecutive index ranges covering range(count): a quarter of a share, at most MAX_BATCH."""
+    size = max(1, min(MAX_BATCH, -(-count // (4 * workers))))
     return [range(start, min(start + size, count)) for start in range(0, count, size)]
 
 
@@ -221,12 +221,13 @@ def _worker_main(
                 outcomes = [("ok", r) for r in work_batch([items[i] for i in batch], _ignore)]
             except Exception as err:
                 outcomes = [("error", err, traceback.format_exc())]
-        for i in batch if work_batch is None else ():
-            try:
-                outcomes.append(("ok", work(items[i])))
-            except Exception as err:
-                outcomes.append(("error", err, traceback.format_exc()))
-                break
+        else:
+            for i in batch:
+                try:
+                    outcomes.append(("ok", work(items[i])))
+                except Exception as err:
+                    outcomes.append(("error", err, traceback.format_exc()))
+                    break
         try:
             conn.send((batch.start, outcomes))
         except Exception:  # a result or an exception that cannot be pickled
