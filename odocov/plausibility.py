@@ -247,7 +247,6 @@ class TravelCheck:
         self._median_s: float | None = None
         # The readings of blocks whose other figures of the signs of ticks wait.
         self._pending: list[tuple[_Wheel, CountArray, FloatArray, int]] = []
-        self._blocks = 0
 
     def add(self, block: SampleBlock) -> None:
         """Take the next block of samples."""
@@ -264,15 +263,14 @@ class TravelCheck:
                 wheel.low = min(wheel.low, float(own.min()))
                 wheel.high = max(wheel.high, float(own.max()))
                 self._pending.append((wheel, counts[wheel.name], allowed, len(block)))
-        self._blocks += 1
-        if self._pending and self._blocks > 1:  # from the second block on, at once
+        if self._pending and self.samples > len(block):  # samples before: not the first
             self._readings_figures()
 
     def _readings_figures(self) -> None:
         """The other figures of the signs of ticks, of the blocks taken so far. Those of a
-        log's first block wait for a second block: a log of one block (a short log) needs
-        them only when its readings all lie within a step's reach (a counter's leave it
-        within seconds), and most short logs are spared them."""
+        log's first block of samples wait for a second one: a log of one block (a short
+        log) needs them only when its readings all lie within a step's reach (a counter's
+        leave it within seconds), and most short logs are spared them."""
         for wheel, values, allowed, n in self._pending:
             self._add_readings(wheel, values, allowed, n)
         self._pending = []
