@@ -498,24 +498,31 @@ def ellipse_coverages(
         inner = 0.5 * (t_hi - t_lo) * np.sum(weights * integrand, axis=1)
         value[spread] = np.where(lo >= hi, 0.0, inner)
     else:
+        where = np.flatnonzero(spread)
         narrow = sd[:, 1] < _NARROW * r  # the narrower of the two axes of the disc
         if np.any(narrow):
-            value[np.flatnonzero(spread)[narrow]] = _ball_by_box(cc[narrow], sd[narrow], r)
-            sd, cc = sd[~narrow], cc[~narrow]
-        rho, half_width = _disc(r)
-        sd_mid = np.maximum(sd[:, 1], 1e-3 * sd[:, 2])  # a flat distribution, as a very thin one
-        density = np.empty((cc.shape[0], rho.shape[0]))
-        for k in range(0, cc.shape[0], _RING_CHUNK):  # a chunk's points stay in the cache
-            part = slice(k, k + _RING_CHUNK)
-            middle = (cc[part, 1], cc[part, 2])
-            density[part] = _ring_densities(rho, middle, (sd_mid[part], sd[part, 2]))
-        ring = density * (2.0 * math.pi / _TURNS)  # integral over phi at each rho
-        integrand = ring * _between(half_width, cc[:, 0:1], sd[:, 0:1]) * rho * half_width
-        value[np.flatnonzero(spread)[~narrow]] = (
-            0.25 * math.pi * np.sum(weights * integrand, axis=1)
-        )
+            value[where[narrow]] = _ball_by_box(cc[narrow], sd[narrow], r)
+            where, cc, sd = where[~narrow], cc[~narrow], sd[~narrow]
+        value[where] = _ball_by_rings(cc, sd, r)
     out[rows] = value
     return out
+
+
+def _ball_by_rings(cc: FloatArray, sd: FloatArray, r: float) -> FloatArray:
+    """P(|w| <= r) for w ~ N(cc, diag(sd^2)) in space (each (L, 3), sd increasing): over
+    the disc of the two wider axes in polar coordinates (:func:`_disc`, :func:`_turns`),
+    times the exact P along the narrowest axis."""
+    _, weights = _gauss_legendre()
+    rho, half_width = _disc(r)
+    sd_mid = np.maximum(sd[:, 1], 1e-3 * sd[:, 2])  # a flat distribution, as a very thin one
+    density = np.empty((cc.shape[0], rho.shape[0]))
+    for k in range(0, cc.shape[0], _RING_CHUNK):  # a chunk's points stay in the cache
+        part = slice(k, k + _RING_CHUNK)
+        middle = (cc[part, 1], cc[part, 2])
+        density[part] = _ring_densities(rho, middle, (sd_mid[part], sd[part, 2]))
+    ring = density * (2.0 * math.pi / _TURNS)  # integral over phi at each rho
+    integrand = ring * _between(half_width, cc[:, 0:1], sd[:, 0:1]) * rho * half_width
+    return np.asarray(0.25 * math.pi * np.sum(weights * integrand, axis=1))
 
 
 #: Below this share of the ball's radius, the middle standard deviation of a distribution
