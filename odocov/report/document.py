@@ -69,6 +69,15 @@ __all__ = [
 
 def clean(value: Any) -> Any:
     """numpy arrays and scalars into plain lists and numbers; non-finite floats into None."""
+    kind = type(value)  # the plain types first: a document is mostly floats in lists
+    if kind is float:
+        return value if math.isfinite(value) else None
+    if kind is list or kind is tuple:
+        return [clean(v) for v in value]
+    if kind is dict:
+        return {str(k): clean(v) for k, v in value.items()}
+    if kind is str or kind is int or kind is bool or value is None:
+        return value
     if isinstance(value, np.ndarray):
         return clean(value.tolist())
     if isinstance(value, np.generic):
@@ -83,8 +92,63 @@ def clean(value: Any) -> Any:
 
 
 def json_text(document: Mapping[str, Any]) -> str:
-    """A document as JSON text: cleaned (:func:`clean`), indented, ending in a newline."""
-    return json.dumps(clean(document), indent=2, allow_nan=False) + "\n"
+    """A document as JSON text: cleaned (:func:`clean`), indented, ending in a newline.
+
+    The text is ``json.dumps(clean(document), indent=2, allow_nan=False)``'s, byte for
+    byte, made in one pass (the standard library indents with its pure-Python encoder,
+    which hands every piece up through a generator per level: the JSON of a verify of
+    1000 logs took 0.11-0.16 s there, and cleaning it first 0.06-0.08 s more).
+    """
+    return _json(document, "\n") + "\n"
+
+
+_STRING = json.encoder.encode_basestring_ascii  # the json module's own (C) string encoder
+_FLOAT = float.__repr__
+
+
+def _json(value: Any, newline: str) -> str:
+    """``value`` (with :func:`clean`'s rules) as ``json.dumps(..., indent=2)`` writes it
+    at the depth whose line break and indentation ``newline`` is."""
+    kind = type(value)
+    if kind is float:
+        return _FLOAT(value) if math.isfinite(value) else "null"
+    if kind is str:
+        return _STRING(value)
+    if kind is list or kind is tuple:
+        if not value:
+            return "[]"
+        inner = newline + "  "
+        parts = []
+        for item in value:  # floats inline: most items of a document are
+            if type(item) is float:
+                parts.append(_FLOAT(item) if math.isfinite(item) else "null")
+            else:
+                parts.append(_json(item, inner))
+        return "[" + inner + ("," + inner).join(parts) + newline + "]"
+    if kind is dict:
+        if not value:
+            return "{}"
+        inner = newline + "  "
+        parts = [_STRING(str(k)) + ": " + _json(v, inner) for k, v in value.items()]
+        return "{" + inner + ("," + inner).join(parts) + newline + "}"
+    if value is None:
+        return "null"
+    if value is True:
+        return "true"
+    if value is False:
+        return "false"
+    if kind is int:
+        return int.__repr__(value)
+    cleaned = clean(value)
+    if cleaned is not value:  # numpy values, other mappings and sequences
+        return _json(cleaned, newline)
+    if isinstance(value, str):  # what json.dumps does with the subclasses clean keeps
+        return _STRING(value)
+    if isinstance(value, int):
+        return int.__repr__(value)
+    if isinstance(value, float):  # finite: clean turned it into None otherwise
+        return _FLOAT(value)
+    raise TypeError(f"Object of type {kind.__name__} is not JSON serializable")
 
 
 def _ellipse(e: Ellipse) -> dict[str, float]:

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import enum
 import json
 import math
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -69,6 +72,75 @@ def test_clean_is_plain_json() -> None:
         "t": [3, None, None, "s", None, True],
     }
     assert json_text({"a": [1.5]}) == '{\n  "a": [\n    1.5\n  ]\n}\n'
+
+
+class _Level(enum.IntEnum):
+    LOW = 1
+
+
+class _Word(enum.StrEnum):
+    HI = "hi"
+
+
+class _Metres(float):
+    pass
+
+
+class _Frozen(Mapping[str, Any]):
+    """A mapping that is not a dict."""
+
+    def __init__(self, items: dict[str, Any]) -> None:
+        self._items = items
+
+    def __getitem__(self, key: str) -> Any:
+        return self._items[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._items)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
+def _standard(document: Any) -> str:
+    return json.dumps(clean(document), indent=2, allow_nan=False) + "\n"
+
+
+def test_json_text_is_the_standard_encoders_text() -> None:
+    rng = np.random.default_rng(3)
+    document = {
+        "floats": [0.1, -0.0, 1e-300, 5e-324, 1.7976931348623157e308, 1e16, 123456789.0],
+        "specials": [math.nan, math.inf, -math.inf, np.float64(np.nan), np.float32(np.inf)],
+        "numpy": {"matrix": rng.normal(size=(3, 3)), "vector": np.arange(4), "empty": np.zeros(0)},
+        "scalars": [np.float64(0.3), np.float32(0.3), np.int64(-7), np.bool_(True), np.uint8(9)],
+        "plain": [True, False, None, 0, -1, 2**80, "", 'é ✓ "quoted"\n\t', "\u0000"],
+        "nested": (([], {}), [[[]]], {"a": {"b": {"c": [1.5, (2.5,)]}}}),
+        "keys": {3: "int key", 2.5: "float key", True: "bool key", None: "none key"},
+        "subclasses": [_Level.LOW, _Word.HI, _Metres(2.5), _Metres(math.inf)],
+        "mapping": _Frozen({"x": np.array([1.0, math.nan]), "y": _Frozen({})}),
+        "": "empty key",
+    }
+    assert json_text(document) == _standard(document)
+    assert json_text({}) == "{}\n"
+    assert json_text({"a": [1.5]}) == '{\n  "a": [\n    1.5\n  ]\n}\n'
+
+
+def test_json_text_of_real_documents(passing_result: VerifyResult, replayed: Replay) -> None:
+    for document in (
+        verify_document(passing_result, {"params": "robot.toml"}),
+        replay_document(replayed, Path("robot.toml"), ["a note"]),
+    ):
+        assert json_text(document) == _standard(document)
+
+
+def test_json_text_refuses_what_json_refuses() -> None:
+    document = {"path": [Path("x")]}
+    with pytest.raises(TypeError) as standard:
+        _standard(document)
+    with pytest.raises(TypeError) as ours:
+        json_text(document)
+    message = f"Object of type {type(Path('x')).__name__} is not JSON serializable"
+    assert str(ours.value) == str(standard.value) == message
 
 
 @pytest.fixture
