@@ -91,10 +91,16 @@ def _ignore(_: int) -> None:
 Progress = Callable[[int, int], None]
 
 #: Items handed to a worker at a time, at most. A batch is a quarter of a worker's
-#: share (so that workers that are slowed down, e.g. by other load on the machine,
-#: hand their work over) and at most this many items: 1000 short CSV logs on 2 workers
-#: go in batches of 32, one message each way per batch instead of per log.
+#: share of the items not yet handed out (so that the batches shrink towards the end,
+#: and workers that are slowed down, e.g. by other load on the machine, hand their work
+#: over) and at most this many items: 1000 short CSV logs on 2 workers go in batches
+#: of 32 down to 1, one message each way per batch instead of per log.
 MAX_BATCH = 32
+
+#: Batches a worker holds at a time: the next one waits in its pipe while it works on
+#: one, so that it does not wait for the parent between batches (a batch of 32 short
+#: logs' results took 3-5 ms to go to the parent and the next batch to come back).
+AHEAD = 2
 
 #: Items worked at a time in this process when the work has a batch form (one process):
 #: verify's short logs are propagated in stacks of this many at most.
@@ -169,9 +175,15 @@ class _RemoteTraceback(Exception):
 
 
 def _batches(count: int, workers: int) -> list[range]:
-    """Consecutive index ranges covering range(count): a quarter of a share, at most MAX_BATCH."""
-    size = max(1, min(MAX_BATCH, -(-count // (4 * workers))))
-    return [range(start, min(start + size, count)) for start in range(0, count, size)]
+    """Consecutive index ranges covering range(count), each a quarter of a worker's share
+    of the items after it began (at least 1, at most MAX_BATCH)."""
+    batches = []
+    start = 0
+    while start < count:
+        size = max(1, min(MAX_BATCH, -(-(count - start) // (4 * workers))))
+        batches.append(range(start, start + size))
+        start += size
+    return batches
 
 
 def _die_with_parent(parent_pid: int) -> None:
@@ -267,10 +279,22 @@ class _Worker(Generic[T]):
         there.close()
         self.conn: Connection = here
         self.owed: deque[int] = deque()
+        self.batches = 0  # batches given and not answered
 
     def give(self, indices: range) -> None:
         self.owed.extend(indices)
-        self.conn.send(indices)
+        self.batches += 1
+        with contextlib.suppress(OSError):  # it died: its sentinel says so, its items go back
+            self.conn.send(indices)
+
+    def top_up(self, pending: deque[range], alone: set[int]) -> None:
+        """Give batches from ``pending`` until the worker holds AHEAD of them; an item of
+        ``alone`` (put back after a worker died) is held by a worker with nothing else,
+        so that a death there names it."""
+        while self.batches < AHEAD and pending:
+            if self.batches and (pending[0].start in alone or any(i in alone for i in self.owed)):
+                return
+            self.give(pending.popleft())
 
     def stop(self) -> None:
         """End the process: ask, then terminate, then kill; always reaped."""
@@ -375,6 +399,7 @@ def run_in_processes(
     context = _context()
     count = min(jobs, len(items))
     pending = deque(_batches(len(items), count))
+    alone: set[int] = set()  # items put back one by one after a worker died
     workers: list[_Worker[T]] = []
 
     def start_worker() -> None:
@@ -384,6 +409,8 @@ def run_in_processes(
     try:
         while len(workers) < count and pending:
             start_worker()
+        for worker in workers:  # each has one batch; now the next
+            worker.top_up(pending, alone)
         while len(results) < len(items):
             busy = [w for w in workers if w.owed]
             if not busy:  # cannot happen: a free worker takes the next batch at once
@@ -394,12 +421,12 @@ def run_in_processes(
                     continue
                 open_ = _drain(worker, finished)
                 if open_ and worker.process.sentinel not in ready:
-                    if not worker.owed and pending:
-                        worker.give(pending.popleft())
+                    worker.top_up(pending, alone)
                     continue
                 # The worker is gone; what it sent before is read. The item it died on
-                # fails; of a batch of several, which one that was is not known, so they
-                # go back to the queue one by one, and a new worker takes over.
+                # fails; of several items (a batch, or the batches it held), which one
+                # that was is not known, so they go back to the queue one by one, and a
+                # new worker takes over.
                 worker.process.join()
                 workers.remove(worker)
                 if len(worker.owed) == 1:
@@ -410,10 +437,12 @@ def run_in_processes(
                     finished(i, on_crash(items[i], why))
                 elif worker.owed:
                     pending.extendleft(range(i, i + 1) for i in reversed(worker.owed))
+                    alone.update(worker.owed)
                     worker.owed.clear()
                 worker.stop()
                 if pending:
                     start_worker()
+                    workers[-1].top_up(pending, alone)
     finally:
         for worker in workers:
             worker.stop()
@@ -433,6 +462,7 @@ def _drain(worker: _Worker[Any], finished: Callable[[int, Any], None]) -> bool:
             start, outcomes = worker.conn.recv()
         except (EOFError, OSError):
             return False
+        worker.batches -= 1  # a message answers a batch (or ends in its error)
         for i, outcome in enumerate(outcomes, start):
             if outcome[0] == "error":
                 _, err, text = outcome

@@ -340,8 +340,10 @@ def test_an_error_in_the_work_is_raised_with_the_workers_traceback() -> None:
 
 @parallel
 def test_a_worker_that_dies_inside_a_batch_costs_only_its_item() -> None:
-    # 40 items on 2 workers go in batches of 5: the one that dies on 13 (in the middle of
-    # 10-14) answered nothing for that batch, whose items are done again one at a time.
+    # 40 items on 2 workers go in batches of 5, 5, 4, 4, ...: the one that dies on 13 (the
+    # last of 10-13) answered nothing for that batch nor for the one it held behind it,
+    # whose items are done again one at a time; the parent may have sent it a batch after
+    # it died.
     crashed: list[int] = []
 
     def on_crash(item: int, why: str) -> int:
@@ -351,6 +353,47 @@ def test_a_worker_that_dies_inside_a_batch_costs_only_its_item() -> None:
     out = run_in_processes(die_on_thirteen, list(range(40)), 2, on_crash=on_crash)
     assert out == [-1 if i == 13 else i + 100 for i in range(40)]
     assert crashed == [13]
+
+
+def die_on_zero(item: int) -> int:
+    if item == 0:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return item
+
+
+@parallel
+def test_an_item_put_back_after_a_death_is_worked_alone() -> None:
+    """The worker that dies on 0 held its first batch and the next one; their items go
+    back one by one, and the worker that takes 0 again holds nothing beside it, so that
+    its death names 0 (with a second batch beside it, the death would put both back,
+    again and again)."""
+
+    def too_long(*_: object) -> None:
+        raise TimeoutError("the pool went round in circles")
+
+    previous = signal.signal(signal.SIGALRM, too_long)
+    signal.alarm(60)
+    try:
+        out = run_in_processes(die_on_zero, list(range(9)), 2, on_crash=lambda i, why: -1)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+    assert out == [-1, *range(1, 9)]
+
+
+@parallel
+def test_a_batch_given_to_a_dead_worker_waits_for_the_death_to_be_seen() -> None:
+    """Giving a batch to a worker that has just died does not raise: its items stay owed,
+    for the pool to put back when it sees the death."""
+    worker = runner._Worker(runner._context(), die_on_thirteen, None, list(range(20)))
+    try:
+        worker.give(range(13, 14))
+        worker.process.join(10)
+        assert worker.process.exitcode == -signal.SIGKILL
+        worker.give(range(0, 2))
+        assert list(worker.owed) == [13, 0, 1] and worker.batches == 2
+    finally:
+        worker.stop()
 
 
 @parallel
@@ -365,10 +408,35 @@ def test_batches_cover_the_items_once_in_order() -> None:
     for count, workers in [(1000, 2), (10, 2), (7, 3), (3, 8), (100_000, 4)]:
         batches = runner._batches(count, workers)
         assert [i for b in batches for i in b] == list(range(count))
-        size = max(1, min(runner.MAX_BATCH, math.ceil(count / (4 * workers))))
-        assert [len(b) for b in batches[:-1]] == [size] * (len(batches) - 1)
-        assert 1 <= len(batches[-1]) <= size
-    assert len(runner._batches(1000, 2)[0]) == 32
+        for batch in batches:  # a quarter of a share of what is left, 1..MAX_BATCH
+            left = count - batch.start
+            assert len(batch) == max(1, min(runner.MAX_BATCH, math.ceil(left / (4 * workers))))
+        sizes = [len(b) for b in batches]
+        assert sizes == sorted(sizes, reverse=True)
+    assert [len(b) for b in runner._batches(1000, 2)[:2]] == [32, 32]
+    assert [len(b) for b in runner._batches(1000, 2)[-7:]] == [1] * 7
+
+
+@parallel
+def test_each_worker_holds_the_next_batch(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two batches in each worker's pipe from the start, topped up as answers come; a
+    worker of a pool of two gets one even when there are only two batches."""
+    given: list[tuple[int, range]] = []
+    original = runner._Worker.give
+
+    def give(self: runner._Worker[int], indices: range) -> None:
+        given.append((self.process.pid or 0, indices))
+        original(self, indices)
+
+    monkeypatch.setattr(runner._Worker, "give", give)
+    items = list(range(40))
+    assert run_in_processes(math.factorial, items, 2) == [math.factorial(i) for i in items]
+    first = [pid for pid, _ in given[:4]]
+    assert len(set(first[:2])) == 2 and first[2:] == first[:2]  # one each, then the next
+    assert sorted(i for _, b in given for i in b) == list(range(40))
+    given.clear()
+    assert run_in_processes(math.factorial, [3, 4], 2) == [6, 24]
+    assert len({pid for pid, _ in given}) == 2
 
 
 @parallel
