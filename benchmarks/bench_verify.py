@@ -10,7 +10,10 @@ is the median of ``--repeats`` fresh processes, with the minimum and maximum bes
 the CPU time (user + system, the worker processes included) and the 1-minute load
 average before and after, since the machine may be shared. ``--load N`` runs N busy
 processes during a second pass of the ``--jobs`` measurements, which shows what
-parallel work costs when the cores are taken. ``--batches`` times the pool in this
+parallel work costs when the cores are taken. The baseline of ``--jobs 2`` is the
+same logs split in two folders by hand and verified by two ``--jobs 1`` processes at
+once (what two processes give on this machine, with no pool: ``halves_ratio``, their
+wall time against ``--jobs 1``'s). ``--batches`` times the pool in this
 process for several batch sizes (:data:`odocov.runner.MAX_BATCH`).
 
 Run:  python benchmarks/bench_verify.py [--logs 1000] [--repeats 5] [--load 2] [--batches]
@@ -49,27 +52,51 @@ def _children_cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def _time(command: list[str], repeats: int) -> dict[str, Any]:
-    """Median, min and max wall time [s] of ``command`` in fresh processes, and its CPU time."""
-    walls, cpus = [], []
+def _run(commands: list[list[str]]) -> tuple[float, float]:
+    """Wall time [s] of ``commands`` started at once, until the last one ends, and their
+    CPU time (user + system, their children included)."""
+    cpu = _children_cpu_s()
+    start = time.perf_counter()
+    running = [
+        subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for c in commands
+    ]
+    for process, command in zip(running, commands, strict=True):
+        _, err = process.communicate()
+        if process.returncode not in (0, 1):
+            raise SystemExit(f"{' '.join(command)} failed: {err.decode()}")
+    return time.perf_counter() - start, _children_cpu_s() - cpu
+
+
+def _turns(runs: dict[str, list[list[str]]], repeats: int) -> dict[str, dict[str, Any]]:
+    """Median, min and max wall time [s] of each entry's commands (started together) in
+    fresh processes, with its CPU time and the load before and after; the entries take
+    turns, so that a busy moment of the machine hits them alike."""
+    walls: dict[str, list[float]] = {name: [] for name in runs}
+    cpus: dict[str, list[float]] = {name: [] for name in runs}
     load_before = _load()
     for _ in range(repeats):
-        cpu = _children_cpu_s()
-        start = time.perf_counter()
-        done = subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        walls.append(time.perf_counter() - start)
-        cpus.append(_children_cpu_s() - cpu)
-        if done.returncode not in (0, 1):
-            raise SystemExit(f"{' '.join(command)} failed: {done.stderr.decode()}")
+        for name, commands in runs.items():
+            wall, cpu = _run(commands)
+            walls[name].append(wall)
+            cpus[name].append(cpu)
+    load_after = _load()
     return {
-        "median_s": statistics.median(walls),
-        "min_s": min(walls),
-        "max_s": max(walls),
-        "cpu_median_s": statistics.median(cpus),
-        "load_before": load_before,
-        "load_after": _load(),
-        "runs": repeats,
+        name: {
+            "median_s": statistics.median(walls[name]),
+            "min_s": min(walls[name]),
+            "max_s": max(walls[name]),
+            "cpu_median_s": statistics.median(cpus[name]),
+            "load_before": load_before,
+            "load_after": load_after,
+            "runs": repeats,
+        }
+        for name in runs
     }
+
+
+def _time(command: list[str], repeats: int) -> dict[str, Any]:
+    """:func:`_turns` of one command."""
+    return _turns({"it": [command]}, repeats)["it"]
 
 
 def _show(label: str, r: dict[str, Any]) -> None:
@@ -92,20 +119,59 @@ def _busy(count: int) -> Iterator[None]:
             p.wait()
 
 
-def _jobs(logs: Path, repeats: int, label: str, results: dict[str, Any], key: str) -> None:
+def _verify(logs: Path, jobs: int) -> list[str]:
+    return [*ODOCOV, "verify", str(logs), "--params", str(ROBOT), "--jobs", str(jobs)]
+
+
+def _halves(logs: Path) -> list[Path]:
+    """The logs split in two folders (of links) by hand, beside ``logs``."""
+    paths = sorted(logs.glob("run_*"))
+    halves = [logs.parent / "half_a", logs.parent / "half_b"]
+    middle = len(paths) // 2
+    for half, part in zip(halves, (paths[:middle], paths[middle:]), strict=True):
+        half.mkdir(exist_ok=True)
+        for path in part:
+            (half / path.name).symlink_to(path)
+    return halves
+
+
+def _jobs(
+    logs: Path, repeats: int, label: str, results: dict[str, Any], key: str, halves: bool
+) -> None:
+    """``--jobs 1`` and ``--jobs 2`` in turns; with ``halves`` also the baseline of
+    ``--jobs 2``: the two halves of the logs each verified by a ``--jobs 1`` process of
+    its own, the two at once (no pool: each pays its own imports, nothing crosses
+    between them), and one half alone."""
     print(f"verify of {label}")
-    for jobs in (1, 2):
-        r = _time(
-            [*ODOCOV, "verify", str(logs), "--params", str(ROBOT), "--jobs", str(jobs)], repeats
-        )
-        _show(f"--jobs {jobs}", r)
-        results[f"{key}_jobs{jobs}"] = r
-    one, two = results[f"{key}_jobs1"], results[f"{key}_jobs2"]
+    runs = {"jobs1": [_verify(logs, 1)], "jobs2": [_verify(logs, 2)]}
+    if halves:
+        a, b = _halves(logs)
+        runs["halves_alone"] = [_verify(a, 1)]
+        runs["halves_together"] = [_verify(a, 1), _verify(b, 1)]
+    timed = _turns(runs, repeats)
+    shown = {
+        "jobs1": "--jobs 1",
+        "jobs2": "--jobs 2",
+        "halves_alone": "one half, --jobs 1",
+        "halves_together": "both halves at once",
+    }
+    for name, r in timed.items():
+        _show(shown[name], r)
+    one, two = timed["jobs1"], timed["jobs2"]
     ratio = two["median_s"] / one["median_s"]
     extra = two["cpu_median_s"] / one["cpu_median_s"] - 1.0
     print(f"  --jobs 2 / --jobs 1: {ratio:.2f} of the wall time, {100 * extra:+.0f} % CPU")
+    results[f"{key}_jobs1"], results[f"{key}_jobs2"] = one, two
     results[f"{key}_ratio"] = ratio
     results[f"{key}_extra_cpu"] = extra
+    if halves:
+        together = timed["halves_together"]
+        results["halves_alone"], results["halves_together"] = timed["halves_alone"], together
+        results["halves_ratio"] = together["median_s"] / one["median_s"]
+        print(
+            f"  both halves at once / --jobs 1: {results['halves_ratio']:.2f} of the wall time"
+            " (what two processes give here)"
+        )
 
 
 def _batches(logs: Path, repeats: int, results: dict[str, Any]) -> None:
@@ -151,10 +217,11 @@ def main() -> None:
              "--runs", str(args.logs), "--seed", "1"],
             check=True, stdout=subprocess.DEVNULL,
         )  # fmt: skip
-        _jobs(logs, args.repeats, f"{args.logs} short CSV logs", results, "many")
+        _jobs(logs, args.repeats, f"{args.logs} short CSV logs", results, "many", halves=True)
         if args.load:
             with _busy(args.load):
-                _jobs(logs, args.repeats, f"the same, {args.load} busy processes", results, "load")
+                label = f"the same, {args.load} busy processes"
+                _jobs(logs, args.repeats, label, results, "load", halves=False)
             results["load_processes"] = args.load
         print("start-up")
         one = _time(

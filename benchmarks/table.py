@@ -72,12 +72,17 @@ def _verify_rows(doc: Any) -> list[Row]:
     labels = {
         "many_jobs1": f"`verify` of {n} short CSV logs, `--jobs 1`",
         "many_jobs2": "the same, `--jobs 2`",
+        "halves_together": "baseline: two `--jobs 1` processes at once, half the logs each",
         "load_jobs1": f"the same, {doc.get('load_processes', 2)} busy processes, `--jobs 1`",
         "load_jobs2": f"the same, {doc.get('load_processes', 2)} busy processes, `--jobs 2`",
         "one_log": "`verify` of one short CSV log (whole process)",
         "help": "`odocov --help` (whole process)",
     }
-    ratio_of = {"many_jobs2": "many_ratio", "load_jobs2": "load_ratio"}
+    ratio_of = {
+        "many_jobs2": "many_ratio",
+        "load_jobs2": "load_ratio",
+        "halves_together": "halves_ratio",
+    }
     for key, label in labels.items():
         r = doc.get(key)
         if r is None:
