@@ -1,4 +1,4 @@
-"""The blocks of a long dead reckoning worked on two threads, their results taken in order.
+"""The blocks of a long dead reckoning worked on worker threads, their results taken in order.
 
 The nine dead reckonings of the sigma points are the dearest part of a long replay,
 and numpy releases the GIL inside its array loops, so their blocks can be worked on by
@@ -23,14 +23,14 @@ from odocov._heap import pad_heaps
 if TYPE_CHECKING:
     from concurrent.futures import Future
 
-__all__ = ["DEPTH", "THREADS", "THREAD_AFTER_STEPS", "InOrder", "second_core"]
+__all__ = ["DEPTH", "MAX_THREADS", "THREAD_AFTER_STEPS", "InOrder", "second_core", "worker_threads"]
 
 #: A reckoning goes to worker threads once it has been fed more steps than this (about
 #: 25 ms of work on the sigma points): short runs, such as the many logs of a verify,
 #: stay in the caller's thread and pay nothing for threads.
 THREAD_AFTER_STEPS = 1 << 16
-#: Worker threads of one reckoning.
-THREADS = 2
+#: Worker threads of one reckoning, at most (:func:`worker_threads`).
+MAX_THREADS = 2
 #: Blocks handed to the workers and not yet taken back; the caller waits beyond that.
 #: Enough for the caller to run ahead by more than one piece of a log read in blocks
 #: (65 536 steps, ten blocks of the sigma points); about 7 MB of cumulative counts.
@@ -41,6 +41,19 @@ def second_core() -> bool:
     """Whether this process has a processor to spare for threads
     (:func:`odocov._cpus.spare_cores`: not in a worker of a pool)."""
     return spare_cores() > 1
+
+
+def worker_threads() -> int:
+    """Worker threads for a long run's reckoning: one fewer than the processors this
+    process may give threads (its own thread works meanwhile: reading the log, the
+    first-order recursion, the checks), at least 1, at most :data:`MAX_THREADS`.
+
+    On two processors one: a second worker thread only waited for the GIL there (the 10
+    M-row CSV's replay 4.71 s against 5.04 s, medians of five alternating pairs, with
+    0.73 s of system time against 1.10 s; the 1 M-message .mcap 0.671 s against 0.705 s,
+    eight pairs).
+    """
+    return max(1, min(MAX_THREADS, spare_cores() - 1))
 
 
 class InOrder:
@@ -56,7 +69,7 @@ class InOrder:
         name: their name's prefix.
     """
 
-    def __init__(self, threads: int = THREADS, name: str = "odocov") -> None:
+    def __init__(self, threads: int, name: str = "odocov") -> None:
         from concurrent.futures import ThreadPoolExecutor  # (only for a long run)
 
         pad_heaps()  # the threads' heaps would grow and shrink block after block

@@ -417,7 +417,7 @@ class BlockReckoning:
             if self._reblock.steps + n_right.shape[0] > bg.THREAD_AFTER_STEPS:
                 self._threads = bg.second_core()
                 self._workers = (
-                    bg.InOrder(bg.THREADS, "odocov-reckoning") if self._threads else None
+                    bg.InOrder(bg.worker_threads(), "odocov-reckoning") if self._threads else None
                 )
         self._reblock.add(n_right, n_left, keep)
 

@@ -208,6 +208,14 @@ def test_a_log_given_up_midway_leaves_no_thread(
         replay(read_log(tmp_path), PARAMS)
 
 
+@pytest.mark.parametrize(("spare", "threads"), [(2, 1), (3, 2), (4, 2), (64, 2)])
+def test_worker_threads_leave_a_processor_to_the_caller(
+    monkeypatch: pytest.MonkeyPatch, spare: int, threads: int
+) -> None:
+    monkeypatch.setattr(bg, "spare_cores", lambda: spare)
+    assert bg.worker_threads() == threads
+
+
 def test_one_processor_means_no_thread(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(bg, "THREAD_AFTER_STEPS", 1000)
     monkeypatch.setattr(bg, "second_core", lambda: False)
