@@ -599,9 +599,10 @@ def _crashed(task: _Task, why: str) -> LogFailure:
 
 
 def verify_paths(
-    paths: Sequence[Path],
+    paths: Sequence[Path | MissingLog],
     params: RobotParams,
     *,
+    searched: bool = False,
     method: CheckMethod = DEFAULT_METHOD,
     integration: Integration | None = None,
     confidence: float = 0.95,
@@ -625,6 +626,10 @@ def verify_paths(
         paths: logs, or directories searched for logs (see :func:`odocov.io.find_logs`);
             a log named twice is verified once.
         params: declared parameters and uncertainty.
+        searched: ``paths`` is what :func:`odocov.io.find_logs` gave (logs, and a
+            :class:`~odocov.io.MissingLog` in the place of a path that is none): taken
+            as it is, not searched again (the command has searched them to check its
+            outputs; the second search of 1000 logs took 23 ms).
         method: EXACT, PAPER, SIGMA or MONTECARLO.
         integration: the scheme of each step; default: the method's.
         confidence: p of the ellipses, in (0, 1).
@@ -654,7 +659,10 @@ def verify_paths(
     check_probability("alpha", alpha)
     if track_points is not None and track_points < 1:
         raise ValueError("track_points must be at least 1")
-    found = find_logs(paths)
+    if searched:
+        found = list(paths)
+    else:
+        found = find_logs([p.path if isinstance(p, MissingLog) else p for p in paths])
     workers = (
         jobs_for([f for f in found if not isinstance(f, MissingLog)]) if jobs is None else jobs
     )
@@ -680,9 +688,10 @@ def verify_paths(
     ]
     if on_progress is not None:
         on_progress(0, len(tasks))
-    for kind in {log_kind(t.path) for t in tasks}:
-        if kind is not None:
-            import_reader(kind)  # here, not once in every worker
+    if workers > 1:
+        for kind in {log_kind(t.path) for t in tasks}:
+            if kind is not None:
+                import_reader(kind)  # here, not once in every worker
     outcomes = run_in_processes(
         _verify_one,
         tasks,

@@ -206,6 +206,23 @@ def test_an_error_in_a_stack_costs_only_its_log(
         verify_paths(logs[:4], PARAMS, jobs=1, debug=True)
 
 
+def test_logs_already_searched_are_taken_as_they_are(
+    logs: list[Path], bad: dict[str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """searched=True takes find_logs' result (MissingLog included) without a second
+    search, with the result of searching the paths; a MissingLog among plain paths is
+    searched again by its path."""
+    paths = [logs[0], bad["missing"], logs[0].parent, bad["empty"]]
+    expected = verify_paths(paths, PARAMS, jobs=1)
+    found = runner.find_logs(paths)
+    monkeypatch.setattr(runner, "find_logs", lambda _: pytest.fail("searched again"))
+    given = verify_paths(found, PARAMS, jobs=1, searched=True)
+    assert verify_document(given) == verify_document(expected)
+    monkeypatch.undo()
+    again = verify_paths(found, PARAMS, jobs=1)
+    assert verify_document(again) == verify_document(expected)
+
+
 def test_debug_lets_a_bad_log_through(logs: list[Path], bad: dict[str, Path]) -> None:
     with pytest.raises(LogFormatError, match="line 3"):
         verify_paths([logs[0], bad["malformed"]], PARAMS, jobs=1, debug=True)

@@ -184,8 +184,9 @@ def verify(
         sampling = Sampling(samples=samples, seed=secrets.randbits(32) if seed is None else seed)
     with progress_bar("verifying") as on_progress:
         result = verify_paths(
-            [f.path if isinstance(f, MissingLog) else f for f in found],
+            found,
             params,
+            searched=True,
             method=method,
             integration=integration,
             confidence=confidence,
