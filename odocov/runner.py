@@ -292,7 +292,8 @@ class _Worker(Generic[T]):
         ``alone`` (put back after a worker died) is held by a worker with nothing else,
         so that a death there names it."""
         while self.batches < AHEAD and pending:
-            if self.batches and (pending[0].start in alone or any(i in alone for i in self.owed)):
+            suspect = pending[0].start in alone or not alone.isdisjoint(self.owed)
+            if self.batches and suspect:
                 return
             self.give(pending.popleft())
 
