@@ -21,7 +21,7 @@ import pytest
 from odocov import runner
 from odocov._cpus import spare_cores, usable_cpus
 from odocov.errors import LogFormatError
-from odocov.io import read_log
+from odocov.io import find_logs, read_log
 from odocov.io.bag.writer import write_bag
 from odocov.io.tables import write_run
 from odocov.propagation import Method
@@ -214,8 +214,8 @@ def test_logs_already_searched_are_taken_as_they_are(
     searched again by its path."""
     paths = [logs[0], bad["missing"], logs[0].parent, bad["empty"]]
     expected = verify_paths(paths, PARAMS, jobs=1)
-    found = runner.find_logs(paths)
-    monkeypatch.setattr(runner, "find_logs", lambda _: pytest.fail("searched again"))
+    found = find_logs(paths)
+    monkeypatch.setattr("odocov.runner.find_logs", lambda _: pytest.fail("searched again"))
     given = verify_paths(found, PARAMS, jobs=1, searched=True)
     assert verify_document(given) == verify_document(expected)
     monkeypatch.undo()
