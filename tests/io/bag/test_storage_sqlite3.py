@@ -17,7 +17,7 @@ from odocov.io import read_log
 from odocov.io.bag.source import BagSource
 from odocov.io.bag.storage_sqlite3 import CountingSqlite3Reader, Sqlite3Storage
 from odocov.io.bag.writer import write_bag
-from tests.io.bags import Kit, raw, samples, storage_file
+from tests.io.bags import Kit, general, raw, samples, storage_file
 
 
 def utf16_copy(db3: Path, target: Path) -> Path:
@@ -52,6 +52,23 @@ def test_a_utf16_database_is_read_row_by_row(kit: Kit) -> None:
         assert other.time_range("/wheel/left_ticks") == bag.time_range("/wheel/left_ticks")
     assert len(expected) == 300
     assert (samples(read_log(copy)).left == samples(log).left).all()
+
+
+def test_windows_of_row_ids_give_every_message_once_in_order(
+    kit: Kit, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The messages of a topic read in many windows (of at least 64 rows, the rows of
+    both tick topics taking turns) are those of one window, and rosbags' own."""
+    log = kit.sample_log(n=700)
+    db3 = next(write_bag(log, kit.tmp_path / "bag", "ros2-sqlite3", "ticks").glob("*.db3"))
+    with BagSource(db3) as bag:
+        file, owner, conns = storage_file(bag, "/wheel/left_ticks")
+        whole = list(Sqlite3Storage().batches(file, owner, conns))
+        monkeypatch.setattr("odocov.io.bag.storage_sqlite3.QUERY_BYTES", 1)
+        windows = list(Sqlite3Storage().batches(file, owner, conns))
+        assert len(whole) == 1 and len(windows) > 10
+        assert raw(windows) == raw(whole) == sorted(general(bag, conns))
+        assert len(raw(whole)) == 700
 
 
 @pytest.mark.parametrize("indexed", [True, False])
