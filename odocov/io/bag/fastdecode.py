@@ -63,6 +63,15 @@ INTEGER_BITS: dict[str, int] = {
 
 #: How many extra templates are tried for messages that do not fit the first one.
 MAX_TEMPLATES = 4
+#: Bytes of messages decoded at a time: a batch (a storage's chunk or window) is cut
+#: into slices of about this much, so that the messages and the decoder's copies of
+#: them stay in a core's cache (2 MB here). A sqlite3 window of 16 MB of JointStates
+#: took 0.21 s of decoding a million against 0.06 s in an .mcap's 0.6 MB chunks; in
+#: slices of 8192 messages (1.1 MB) the 1 M-message sqlite3 replay took 0.92-0.93 s
+#: after its first run against 1.09-1.29 s whole, as fast as with 1 MB windows.
+DECODE_BYTES = 1 << 20
+#: A slice holds at least this many messages (large messages: fewer calls).
+_MIN_DECODE_ROWS = 64
 
 Fielddefs = Mapping[str, tuple[Any, Sequence[tuple[str, tuple[int, Any]]]]]
 
@@ -162,6 +171,10 @@ class RawBatch:
         """The raw bytes of message ``i``."""
         start = int(self.starts[i])
         return self.buf[start : start + int(self.lengths[i])].tobytes()
+
+    def rows(self, a: int, b: int) -> RawBatch:
+        """Messages ``a`` to ``b - 1``, in the same bytes (no copy)."""
+        return RawBatch(self.t_ns[a:b], self.buf, self.starts[a:b], self.lengths[a:b])
 
     @staticmethod
     def from_messages(t_ns: Sequence[int] | IntArray, datas: Sequence[bytes]) -> RawBatch:
@@ -447,6 +460,8 @@ class Decoder:
         self.t_ns = np.empty(self.capacity, dtype=np.int64)
         self.size = 0
         self.stats = DecodeStats()
+        self._new_templates = 0  # tried for the batch being added
+        self._template_failed = False  # one failed for it: no more for the batch
 
     def _grow(self, needed: int) -> None:
         if needed <= self.capacity:
@@ -487,7 +502,22 @@ class Decoder:
         return layout, paths
 
     def add(self, batch: RawBatch) -> None:
-        """Decode one batch (in the order given) and append it."""
+        """Decode one batch (in the order given) and append it, :data:`DECODE_BYTES` of
+        messages at a time."""
+        n = len(batch)
+        size = int(batch.lengths.sum())
+        # New templates are tried for the batch as a whole: as many, from the same
+        # messages, as if it went in one piece (the same fast and slow counts).
+        self._new_templates = 0
+        self._template_failed = False
+        if size > DECODE_BYTES and n > _MIN_DECODE_ROWS:
+            rows = max(_MIN_DECODE_ROWS, n * DECODE_BYTES // size)
+            for a in range(0, n, rows):
+                self._add(batch.rows(a, a + rows))
+        else:
+            self._add(batch)
+
+    def _add(self, batch: RawBatch) -> None:
         n = len(batch)
         if n == 0:
             return
@@ -496,14 +526,18 @@ class Decoder:
         self.t_ns[at : at + n] = batch.t_ns
         pending = np.arange(n, dtype=np.int64)
         layouts = list(self.layouts)
-        tried_new = 0
         while pending.size:
             if layouts:
                 layout, paths = layouts.pop(0)
-            elif tried_new < MAX_TEMPLATES and len(self.layouts) < MAX_TEMPLATES + 1:
-                tried_new += 1
+            elif (
+                not self._template_failed
+                and self._new_templates < MAX_TEMPLATES
+                and len(self.layouts) < MAX_TEMPLATES + 1
+            ):
+                self._new_templates += 1
                 made = self._template(batch, int(pending[0]))
                 if made is None:
+                    self._template_failed = True
                     break
                 self.layouts.append(made)
                 layout, paths = made

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from odocov.io.bag import fastdecode
 from odocov.io.bag.fastdecode import (
     MAX_TEMPLATES,
     Decoder,
@@ -163,6 +164,50 @@ def test_unfit_messages_fall_back_to_deserialisation(kit_ros: Any) -> None:
     np.testing.assert_array_equal(x, np.arange(len(raws), dtype=float))
     assert decoder.stats.slow > 0
     assert len(decoder.layouts) <= MAX_TEMPLATES + 1
+
+
+@pytest.mark.parametrize("ros1", [False, True])
+def test_a_large_batch_is_decoded_in_slices_with_the_same_values(
+    kit_ros: Any, ros1: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A batch above DECODE_BYTES goes in slices of the same bytes: the values, their
+    order and the fast/slow counts are those of the batch decoded whole; the messages
+    that fit no template (a new frame length every 25th) are deserialised in any slice."""
+    ros = kit_ros(ros1)
+    raws = []
+    for i in range(1000):
+        message = ros.odometry(i, float(i), -float(i), 0.0)
+        message.header.frame_id = "odom" + "x" * (4 * (i // 25) if i % 25 == 24 else 0)
+        raws.append(serialize(ros, message, ODOMETRY))
+    batch = RawBatch.from_messages([10 * i for i in range(len(raws))], raws)
+    plan = plain_plan(ros, ODOMETRY, ["pose.pose.position.x", "pose.pose.position.y"])
+
+    def decoded() -> tuple[Any, list[Any], Any, int]:
+        decoder = Decoder(plan, [np.float64, np.float64], 16)
+        calls: list[int] = []
+        real = decoder._add
+
+        def spy(part: RawBatch) -> None:
+            calls.append(len(part))
+            real(part)
+
+        monkeypatch.setattr(decoder, "_add", spy)
+        decoder.add(batch)
+        t_ns, columns = decoder.result()
+        return t_ns, columns, decoder.stats, len(calls)
+
+    t_whole, whole, stats_whole, slices = decoded()
+    assert slices == 1
+    monkeypatch.setattr(fastdecode, "DECODE_BYTES", 64 * len(raws[0]))
+    t_cut, cut, stats_cut, slices = decoded()
+    assert slices >= 10
+    np.testing.assert_array_equal(t_cut, t_whole)
+    np.testing.assert_array_equal(cut[0], np.arange(1000.0))
+    np.testing.assert_array_equal(cut[1], -np.arange(1000.0))
+    for a, b in zip(cut, whole, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert stats_cut.fast + stats_cut.slow == 1000 and stats_cut.slow > 0
+    assert stats_cut.fast == stats_whole.fast
 
 
 def test_custom_message_leaf_types(kit_ros: Any) -> None:
