@@ -33,12 +33,13 @@ from odocov.io.bag.storage import (
     wanted_channels,
 )
 
-#: Message bytes fetched per query (one concatenated blob): a window's bytes and the
-#: decoder's copies of them stay in a core's cache (2 MB here). 16 MB windows made the
-#: decoding of the 1 M-message benchmark bag's JointStates three times as slow as the
-#: same messages' in an .mcap's chunks; with 1 MB its replay took 0.89-0.94 s against
+#: Message bytes fetched per query (one concatenated blob), about the decoder's slice
+#: (:data:`odocov.io.bag.fastdecode.DECODE_BYTES`). 16 MB windows made the decoding of
+#: the 1 M-message benchmark bag's JointStates three times as slow as the same messages'
+#: in an .mcap's chunks (out of the cache); with 1 MB its replay took 0.89-0.94 s against
 #: 1.01-1.07 s (in process, after a first run; 512 kB and 2 MB as fast), the 10 M one's
-#: 9.1 s against 10.7-13.3 s at a peak of 127-131 MB against 159-161 MB.
+#: 9.1 s against 10.7-13.3 s, and the query's blob and strings are small: a peak of
+#: 127-131 MB against 159-161 MB.
 QUERY_BYTES = 1 << 20
 
 
