@@ -460,8 +460,7 @@ class Decoder:
         self.t_ns = np.empty(self.capacity, dtype=np.int64)
         self.size = 0
         self.stats = DecodeStats()
-        self._new_templates = 0  # tried for the batch being added
-        self._template_failed = False  # one failed for it: no more for the batch
+        self._templates_left = 0  # new templates the batch being added may still try
 
     def _grow(self, needed: int) -> None:
         if needed <= self.capacity:
@@ -507,9 +506,9 @@ class Decoder:
         n = len(batch)
         size = int(batch.lengths.sum())
         # New templates are tried for the batch as a whole: as many, from the same
-        # messages, as if it went in one piece (the same fast and slow counts).
-        self._new_templates = 0
-        self._template_failed = False
+        # messages, as if it went in one piece (the same fast and slow counts); one that
+        # fails ends the trying for the batch.
+        self._templates_left = MAX_TEMPLATES
         if size > DECODE_BYTES and n > _MIN_DECODE_ROWS:
             rows = max(_MIN_DECODE_ROWS, n * DECODE_BYTES // size)
             for a in range(0, n, rows):
@@ -529,15 +528,11 @@ class Decoder:
         while pending.size:
             if layouts:
                 layout, paths = layouts.pop(0)
-            elif (
-                not self._template_failed
-                and self._new_templates < MAX_TEMPLATES
-                and len(self.layouts) < MAX_TEMPLATES + 1
-            ):
-                self._new_templates += 1
+            elif self._templates_left > 0 and len(self.layouts) < MAX_TEMPLATES + 1:
+                self._templates_left -= 1
                 made = self._template(batch, int(pending[0]))
                 if made is None:
-                    self._template_failed = True
+                    self._templates_left = 0
                     break
                 self.layouts.append(made)
                 layout, paths = made
